@@ -1,0 +1,1 @@
+"""DDPG / DrQ-v2 backbone and the eight URLB unsupervised methods."""

@@ -1,0 +1,81 @@
+"""The method protocol: how an intrinsic reward (and its skills) plugs into the DDPG backbone.
+
+A method is a NamedTuple of pure functions (brax `make_losses` style), not a class hierarchy. The pipeline
+calls, per gradient step in pre-training (URLB order, agent/icm.py:update):
+    mstate, m1 = method.update(mstate, batch, key)      # the method's own networks (aux losses)
+    mstate, r  = method.reward(mstate, batch, key)      # [B] intrinsic reward, after the update, no grads
+    ddpg update on batch._replace(reward=r)
+In fine-tuning the method is not updated and the reward is the extrinsic n-step reward.
+
+Skills: `sample_skill(key) -> [skill_dim]`; the pipeline draws one at each episode start and, when
+`skill_every > 0`, every `skill_every` agent steps (global step % skill_every == 0), in both phases unless
+`finetune_skill_every` says otherwise. Skill-free methods have skill_dim 0.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from urlb_jax.types import Array, Batch, Metrics, PRNGKey
+
+MethodState = Any
+
+
+def no_skill(key: PRNGKey) -> Array:
+    del key
+    return jnp.zeros((0,), jnp.float32)
+
+
+def no_update(mstate: MethodState, batch: Batch, key: PRNGKey) -> tuple[MethodState, Metrics]:
+    del batch, key
+    return mstate, {}
+
+
+class Method(NamedTuple):
+    name: str
+    init: Callable[[PRNGKey], MethodState]
+    update: Callable[[MethodState, Batch, PRNGKey], tuple[MethodState, Metrics]]
+    reward: Callable[[MethodState, Batch, PRNGKey], tuple[MethodState, Array]]
+    skill_dim: int = 0
+    sample_skill: Callable[[PRNGKey], Array] = no_skill
+    skill_every: int = 0  # pre-training resample period in agent steps (DIAYN 50, APS 5); 0: per episode
+    finetune_skill_every: int = 0  # same in fine-tuning (DIAYN keeps 50: a URLB quirk)
+    critic_dim: int = 1  # APS: sf_dim; the critic outputs psi and Q = <psi, skill>
+    transfer_full_critic: bool = False  # ProtoRL's init_from copies the whole critic, others the trunk
+    # APS fine-tuning: (mstate, obs [N, D], extrinsic reward [N], key) -> skill; None for other methods.
+    regress_skill: Callable[[MethodState, Array, Array, PRNGKey], Array] | None = None
+    # Which method state the fine-tune starts from: (pretrained, fresh) -> state. Default: pretrained.
+    finetune_state: Callable[[MethodState, MethodState], MethodState] = lambda pre, fresh: pre
+
+
+# name -> factory(obs_dim, action_dim, **hyperparameters) -> Method
+METHODS: dict[str, Callable[..., Method]] = {}
+
+
+def register(name: str):
+    def deco(factory):
+        METHODS[name] = factory
+        return factory
+
+    return deco
+
+
+def make_method(name: str, obs_dim: int, action_dim: int, **hparams) -> Method:
+    """Build a registered method; unknown names list the valid ones."""
+    import agents.methods  # noqa: F401  (fills METHODS)
+
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; valid methods: {', '.join(sorted(METHODS))}")
+    return METHODS[name](obs_dim, action_dim, **hparams)
+
+
+@register("none")
+def make_none(obs_dim: int, action_dim: int) -> Method:
+    """No intrinsic reward: the extrinsic reward is used even in 'pre-training' (from-scratch DDPG)."""
+    del obs_dim, action_dim
+    return Method(name="none", init=lambda key: {}, update=no_update,
+                  reward=lambda mstate, batch, key: (mstate, batch.reward))
+
+
