@@ -13,6 +13,7 @@ Skills: `sample_skill(key) -> [skill_dim]`; the pipeline draws one at each episo
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -60,6 +61,15 @@ def register(name: str):
         return factory
 
     return deco
+
+
+def make_config(cls, hparams: dict):
+    """cls(**hparams) for a frozen config dataclass; an unknown key raises ValueError listing the valid ones."""
+    valid = sorted(f.name for f in dataclasses.fields(cls))
+    unknown = sorted(set(hparams) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown hyperparameter(s) {unknown} for {cls.__name__}; valid: {', '.join(valid)}")
+    return cls(**hparams)
 
 
 def make_method(name: str, obs_dim: int, action_dim: int, **hparams) -> Method:

@@ -1,17 +1,37 @@
 """Physics settings: dm_control's solver options ("dmc") or a faster MJX setting ("fast").
 
-MJX with dm_control's Newton 100/50 iterations is latency-bound on a GPU (../shared/MJX.md). "fast" lowers
-the solver iterations and disables eulerdamp (Playground's recipe); each domain may add model changes of its
-own under "fast" (e.g. quadruped's contact pruning, in envs/quadruped.py). The parity error and speed of
-each setting are measured in tests/ and scripts/benchmark_envs.py and recorded in docs/ENVIRONMENTS.md.
+MJX with dm_control's Newton 100/50 iterations is latency-bound on a GPU (../shared/MJX.md). "fast" lowers the
+solver iterations, per domain, to the cheapest values whose parity error against dm_control stayed small in
+scripts/parity_envs.py (docs/ENVIRONMENTS.md has the table and the definition of "small"); quadruped under
+"fast" also prunes its contacts to toes + torso vs floor (envs/quadruped.py). eulerdamp stays on: it only
+matters with joint damping (walker, quadruped have some) and turning it off cost parity for no measurable speed
+on CPU.
+
+`Options` is the full description of a setting; `options(domain, settings)` looks one up and `apply_options`
+writes it into an MjModel. Measurement scripts build candidate `Options` directly.
 """
+import dataclasses
+
 import mujoco
 
 SETTINGS = ("dmc", "fast")
 DEFAULT = "fast"
 
-# (iterations, ls_iterations) under "fast", per domain (../shared/MJX.md measurements).
-_FAST_ITERATIONS = {"walker": (2, 5), "quadruped": (4, 8), "jaco": (4, 8)}
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    iterations: int | None = None  # None: keep the model's (dm_control's) value
+    ls_iterations: int | None = None
+    eulerdamp: bool = True
+    prune_contacts: bool = False  # quadruped only: toes + torso vs floor (Playground PR #122)
+
+
+_DMC = Options()
+_FAST = {
+    "walker": Options(iterations=10, ls_iterations=20),
+    "quadruped": Options(iterations=4, ls_iterations=8, prune_contacts=True),
+    "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False),
+}
 
 
 def validate(settings: str) -> str:
@@ -20,12 +40,22 @@ def validate(settings: str) -> str:
     return settings
 
 
-def apply(mj_model: mujoco.MjModel, domain: str, settings: str) -> mujoco.MjModel:
-    """Returns the model with the solver options of `settings` (in place; the model is also returned)."""
+def options(domain: str, settings: str) -> Options:
     validate(settings)
-    if settings == "fast":
-        iterations, ls_iterations = _FAST_ITERATIONS[domain]
-        mj_model.opt.iterations = iterations
-        mj_model.opt.ls_iterations = ls_iterations
+    return _DMC if settings == "dmc" else _FAST[domain]
+
+
+def apply_options(mj_model: mujoco.MjModel, opts: Options) -> mujoco.MjModel:
+    """Writes the solver options into the model (in place; also returned). Contact pruning is the domain's job."""
+    if opts.iterations is not None:
+        mj_model.opt.iterations = opts.iterations
+    if opts.ls_iterations is not None:
+        mj_model.opt.ls_iterations = opts.ls_iterations
+    if not opts.eulerdamp:
         mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return mj_model
+
+
+def apply(mj_model: mujoco.MjModel, domain: str, settings: str) -> mujoco.MjModel:
+    """Returns the model with the solver options of `settings` (in place; the model is also returned)."""
+    return apply_options(mj_model, options(domain, settings))

@@ -43,7 +43,12 @@ def _sensor_slice(mj_model, name):
 
 
 def build(settings: str = physics_settings.DEFAULT) -> tuple[DomainSpec, mjx.Model]:
-    mj_model = physics_settings.apply(load_mj_model(), "walker", settings)
+    return build_from_options(physics_settings.options("walker", settings), settings)
+
+
+def build_from_options(opts: physics_settings.Options, settings: str = "custom"):
+    """The walker with explicit physics options (used to measure candidate settings)."""
+    mj_model = physics_settings.apply_options(load_mj_model(), opts)
     torso = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, "torso")
     linvel = _sensor_slice(mj_model, "torso_subtreelinvel")
     angmom = _sensor_slice(mj_model, "torso_subtreeangmom")

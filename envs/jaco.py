@@ -1,0 +1,314 @@
+"""Jaco reach: URLB's composer task `MTReach` (url_benchmark custom_dmc_tasks/jaco.py), in MJX.
+
+Three parts (SPEC §1.5, docs/ENVIRONMENTS_JACO.md):
+- `make_dm_control_env(task, seed)`: the dm_control reference, assembled as URLB does (Standard arena,
+  JacoArm at ARM_OFFSET, JacoHand with the pinch site as TCP, a Duplo 2x4 brick as the free target,
+  10 s / 0.04 s = 250 control steps with dm_control 1.0.52). Used by the tests and by the bank script.
+- `mjx_model_from_dm_control(mj_model)`: the explicit, minimal changes MJX-JAX needs.
+- `build(settings)`: the DomainSpec. The reset samples a bank of dm_control reset states
+  (envs/assets/jaco_init_bank.npz, made by scripts/make_jaco_bank.py), because dm_control's reset needs IK,
+  rejection sampling and physics settling on the CPU.
+"""
+from __future__ import annotations
+
+import collections
+import copy
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs import physics_settings
+from envs.base import DomainSpec
+from envs.rewards import tolerance
+
+TASKS = ("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right")
+# Duplo placement per task: a degenerate PropPlacer box (x, y, z) (url_benchmark custom_dmc_tasks/jaco.py).
+_PROP_Z_OFFSET = 0.001
+TARGETS = {
+    "reach_top_left": (-0.09, 0.09, _PROP_Z_OFFSET),
+    "reach_top_right": (0.09, 0.09, _PROP_Z_OFFSET),
+    "reach_bottom_left": (-0.09, -0.09, _PROP_Z_OFFSET),
+    "reach_bottom_right": (0.09, -0.09, _PROP_Z_OFFSET),
+}
+TCP_BOX = ((-0.1, -0.1, 0.2), (0.1, 0.1, 0.4))  # _DUPLO_WORKSPACE.tcp_bbox
+_TARGET_RADIUS = 0.05
+_TIME_LIMIT = 10.0
+CONTROL_TIMESTEP = 0.04
+PHYSICS_TIMESTEP = 0.002
+N_SUBSTEPS = 20
+EPISODE_FRAMES = 250  # dm_control >= Oct 2024 resets the time after the prop settles (SPEC §0.3)
+OBS_DIM = 55
+BANK_PATH = os.path.join(os.path.dirname(__file__), "assets", "jaco_init_bank.npz")
+
+# Names in the compiled composer model (attachment prefixes included).
+ARM_JOINTS = tuple(f"jaco_arm/joint_{i}" for i in range(1, 7))
+FINGER_JOINTS = tuple(f"jaco_arm/jaco_hand/joint_finger_{i}" for i in range(1, 4))
+PINCH_SITE = "jaco_arm/jaco_hand/pinchsite"
+DUPLO_BODY = "duplo2x4/"
+DUPLO_SENSORS = ("angular_velocity", "linear_velocity", "orientation", "position")  # composer's obs order
+
+
+# ---------------------------------------------------------------------------------------------------------
+# dm_control reference (the URLB task as composer builds it)
+# ---------------------------------------------------------------------------------------------------------
+def make_dm_control_env(task: str, seed=None):
+    """URLB's jaco env: `cdmc.make_jaco(task, 'states', seed)` = composer.Environment(MTReach(...))."""
+    from dm_control import composer
+    from dm_control.composer import initializers
+    from dm_control.composer.variation import distributions
+    from dm_control.entities import props
+    from dm_control.manipulation.shared import (arenas, cameras, constants, observations, robots,
+                                                workspaces)
+    from dm_control.utils import rewards as dm_rewards
+
+    obs_settings = observations.PERFECT_FEATURES
+    target = TARGETS[task]
+
+    class MTReach(composer.Task):
+        def __init__(self):
+            self._arena = arenas.Standard()
+            self._arm = robots.make_arm(obs_settings=obs_settings)
+            self._hand = robots.make_hand(obs_settings=obs_settings)
+            self._arm.attach(self._hand)
+            self._arena.attach_offset(self._arm, offset=robots.ARM_OFFSET)
+            self.control_timestep = constants.CONTROL_TIMESTEP
+            self._tcp_initializer = initializers.ToolCenterPointInitializer(
+                self._hand, self._arm, position=distributions.Uniform(*TCP_BOX),
+                quaternion=workspaces.DOWN_QUATERNION)
+            self._task_observables = cameras.add_camera_observables(
+                self._arena, obs_settings, cameras.FRONT_CLOSE)
+            self._prop = props.Duplo(observable_options=observations.make_options(
+                obs_settings, observations.FREEPROP_OBSERVABLES))
+            workspaces.add_target_site(body=self._prop.mjcf_model.worldbody, radius=_TARGET_RADIUS,
+                                       visible=False, rgba=constants.RED, name="target_site")
+            self._target = self._arena.add_free_entity(self._prop)
+            self._prop_placer = initializers.PropPlacer(
+                props=[self._prop], position=distributions.Uniform(target, target),
+                quaternion=workspaces.uniform_z_rotation, settle_physics=True)
+            worldbody = self._arena.mjcf_model.worldbody
+            workspaces.add_bbox_site(body=worldbody, lower=TCP_BOX[0], upper=TCP_BOX[1],
+                                     rgba=constants.GREEN, name="tcp_spawn_area")
+            workspaces.add_bbox_site(body=worldbody, lower=(-0.1, -0.1, _PROP_Z_OFFSET),
+                                     upper=(0.1, 0.1, _PROP_Z_OFFSET), rgba=constants.BLUE,
+                                     name="target_spawn_area")
+
+        @property
+        def root_entity(self):
+            return self._arena
+
+        @property
+        def task_observables(self):
+            return self._task_observables
+
+        def get_reward(self, physics):
+            hand_pos = physics.bind(self._hand.tool_center_point).xpos
+            target_pos = physics.bind(self._target).xpos
+            return dm_rewards.tolerance(np.linalg.norm(hand_pos - target_pos),
+                                        bounds=(0, _TARGET_RADIUS), margin=_TARGET_RADIUS)
+
+        def initialize_episode(self, physics, random_state):
+            self._hand.set_grasp(physics, close_factors=random_state.uniform())
+            self._tcp_initializer(physics, random_state)
+            self._prop_placer(physics, random_state)
+
+    return composer.Environment(MTReach(), time_limit=_TIME_LIMIT, random_state=seed)
+
+
+def flat_observation(observation: collections.OrderedDict) -> np.ndarray:
+    """url_benchmark dmc.py FlattenJacoObservationWrapper + ObservationDTypeWrapper (states)."""
+    return np.concatenate([np.ravel(v) for v in observation.values()]).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# MJX model
+# ---------------------------------------------------------------------------------------------------------
+def _ring_geoms(mj_model: mujoco.MjModel) -> list[int]:
+    """The arm's/hand's cylinder geoms (the 6 mass-0 'ring' collision cylinders)."""
+    rings = []
+    for g in range(mj_model.ngeom):
+        body_name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_BODY, mj_model.geom_bodyid[g]) or ""
+        if (mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+                and body_name.startswith("jaco_arm/")
+                and (mj_model.geom_contype[g] or mj_model.geom_conaffinity[g])):
+            rings.append(g)
+    return rings
+
+
+def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic",
+                              self_collision: bool = False) -> mujoco.MjModel:
+    """A copy of dm_control's compiled model with the explicit changes MJX-JAX needs (measured effects:
+    docs/ENVIRONMENTS_JACO.md).
+
+    1. The 6 arm/hand ring cylinders get contype = conaffinity = 0: MJX-JAX has no cylinder-mesh collision
+       (`put_model` raises). They have mass 0, so only their contacts disappear.
+    2. noslip_iterations = 0: MJX has no noslip solver (it would ignore the option; made explicit here).
+    3. self_collision=False (default) drops the arm/hand mesh-mesh pairs among themselves (~500-vertex
+       hulls; with them XLA:CPU takes > 6 min to compile one control step). The robot keeps its contacts with
+       the floor and the Duplo; the Duplo keeps its contacts with the floor (base box and stud cylinders).
+    4. cone: "elliptic" (dm_control's; works in MJX-JAX because the model keeps contacts) or "pyramidal".
+    """
+    m = copy.deepcopy(mj_model)
+    for g in _ring_geoms(m):
+        m.geom_contype[g] = 0
+        m.geom_conaffinity[g] = 0
+    m.opt.noslip_iterations = 0
+    if cone == "pyramidal":
+        m.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    elif cone != "elliptic":
+        raise ValueError(f"cone must be 'pyramidal' or 'elliptic', got {cone!r}")
+    if not self_collision:
+        # Collide iff (contype1 & conaffinity2) | (contype2 & conaffinity1). Floor 1/1; robot 2/1 (floor, not
+        # itself); Duplo base box 4/3 (floor and robot); Duplo studs 8/1 (floor only, as before).
+        for g in range(m.ngeom):
+            if not (m.geom_contype[g] or m.geom_conaffinity[g]):
+                continue
+            body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]) or ""
+            if body.startswith("jaco_arm/"):
+                m.geom_contype[g], m.geom_conaffinity[g] = 2, 1
+            elif body == DUPLO_BODY and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_conaffinity[g]:
+                m.geom_contype[g], m.geom_conaffinity[g] = 4, 3
+            elif body == DUPLO_BODY and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER and m.geom_conaffinity[g]:
+                m.geom_contype[g], m.geom_conaffinity[g] = 8, 1
+    return m
+
+
+def collision_pairs(m: mujoco.MjModel) -> list[tuple[int, int]]:
+    """Geom pairs that can collide under the contype/conaffinity/exclude/parent filters (as MJX counts)."""
+    excl = {(int(b >> 16), int(b & 0xFFFF)) for b in m.exclude_signature}
+    pairs = []
+    for g1 in range(m.ngeom):
+        for g2 in range(g1 + 1, m.ngeom):
+            b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+            if b1 == b2 or not ((m.geom_contype[g1] & m.geom_conaffinity[g2])
+                                or (m.geom_contype[g2] & m.geom_conaffinity[g1])):
+                continue
+            w1, w2 = m.body_weldid[b1], m.body_weldid[b2]
+            if w1 == w2:
+                continue
+            p1, p2 = m.body_weldid[m.body_parentid[w1]], m.body_weldid[m.body_parentid[w2]]
+            if (p1 == w2 or p2 == w1) and not (m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT):
+                if w1 != 0 and w2 != 0:
+                    continue
+            if (min(b1, b2), max(b1, b2)) in {(min(a, b), max(a, b)) for a, b in excl}:
+                continue
+            pairs.append((g1, g2))
+    return pairs
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Observation, reward, reset
+# ---------------------------------------------------------------------------------------------------------
+def _id(m, obj, name):
+    i = mujoco.mj_name2id(m, obj, name)
+    if i < 0:
+        raise KeyError(f"{name!r} not in the jaco model")
+    return i
+
+
+def _sensor_slice(m, name):
+    i = _id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
+    return slice(int(m.sensor_adr[i]), int(m.sensor_adr[i] + m.sensor_dim[i]))
+
+
+def symlog1p(x):
+    """The ftt corruptor of dm_control manipulation observations: sign(x) log(1 + |x|)."""
+    return jnp.sign(x) * jnp.log1p(jnp.abs(x))
+
+
+def make_observe_and_reward(mj_model: mujoco.MjModel):
+    """(observe(m, d) -> [55], reward(m, d) -> []) for data whose position/velocity stage is current."""
+    arm_j = [_id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ARM_JOINTS]
+    fin_j = [_id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in FINGER_JOINTS]
+    arm_q = jnp.asarray(mj_model.jnt_qposadr[arm_j])
+    arm_v = jnp.asarray(mj_model.jnt_dofadr[arm_j])
+    fin_q = jnp.asarray(mj_model.jnt_qposadr[fin_j])
+    fin_v = jnp.asarray(mj_model.jnt_dofadr[fin_j])
+    # Torque sensors: 3 axes in the site frame (the sites sit in the joint's body frame, unrotated);
+    # dm_control projects them onto the joint's local axis (physics.bind(joints).axis).
+    torque_idx = np.concatenate([np.arange(_sensor_slice(mj_model, f"{n}_torque").start,
+                                           _sensor_slice(mj_model, f"{n}_torque").stop)
+                                 for n in ARM_JOINTS])
+    torque_idx = jnp.asarray(torque_idx)
+    axes = jnp.asarray(mj_model.jnt_axis[arm_j], jnp.float32)  # [6, 3]
+    site_quat = np.asarray([mj_model.site_quat[mj_model.sensor_objid[
+        _id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_torque")]] for n in ARM_JOINTS])
+    assert np.allclose(site_quat, [1, 0, 0, 0]), "torque sites are expected unrotated"
+    duplo_idx = jnp.asarray(np.concatenate([
+        np.arange(_sensor_slice(mj_model, f"{DUPLO_BODY}{n}").start,
+                  _sensor_slice(mj_model, f"{DUPLO_BODY}{n}").stop) for n in DUPLO_SENSORS]))
+    pinch = _id(mj_model, mujoco.mjtObj.mjOBJ_SITE, PINCH_SITE)
+    duplo = _id(mj_model, mujoco.mjtObj.mjOBJ_BODY, DUPLO_BODY)
+
+    def observe(m, d):
+        q = d.qpos[arm_q]
+        torque = jnp.sum(d.sensordata[torque_idx].reshape(6, 3) * axes, axis=-1)
+        return jnp.concatenate([
+            jnp.stack([jnp.sin(q), jnp.cos(q)], axis=-1).ravel(),  # jaco_arm/joints_pos [6 x (sin, cos)]
+            symlog1p(torque),  # jaco_arm/joints_torque
+            d.qvel[arm_v],  # jaco_arm/joints_vel
+            d.qpos[fin_q],  # jaco_hand/joints_pos
+            d.qvel[fin_v],  # jaco_hand/joints_vel
+            d.site_xpos[pinch],  # jaco_hand/pinch_site_pos
+            d.site_xmat[pinch].ravel(),  # jaco_hand/pinch_site_rmat
+            d.sensordata[duplo_idx],  # duplo2x4/{angular_velocity, linear_velocity, orientation, position}
+        ])
+
+    def reward(m, d):
+        # MTReach.get_reward: pinch site to the Duplo's attachment-frame body (its bottom centre).
+        dist = jnp.linalg.norm(d.site_xpos[pinch] - d.xpos[duplo])
+        return tolerance(dist, bounds=(0.0, _TARGET_RADIUS), margin=_TARGET_RADIUS)
+
+    return observe, reward
+
+
+def load_bank(path: str = BANK_PATH) -> dict[str, np.ndarray]:
+    """The dm_control reset states: qpos [4, N, 16], qvel [4, N, 15], act [4, N, 0] (task order TASKS)."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path} missing; run `python scripts/make_jaco_bank.py`")
+    with np.load(path) as f:
+        bank = {k: f[k] for k in f.files}
+    if tuple(str(t) for t in bank["tasks"]) != TASKS:
+        raise ValueError(f"bank tasks {bank['tasks']} != {TASKS}")
+    return bank
+
+
+def load_dm_control_model() -> mujoco.MjModel:
+    """dm_control's compiled MjModel of the task (identical for the 4 tasks: only the reset differs)."""
+    env = make_dm_control_env(TASKS[0], seed=0)
+    env.reset()
+    return env.physics.model.ptr
+
+
+def build(settings: str = physics_settings.DEFAULT) -> tuple[DomainSpec, mjx.Model]:
+    mj_model = physics_settings.apply(mjx_model_from_dm_control(load_dm_control_model()), "jaco", settings)
+    observe, reward = make_observe_and_reward(mj_model)
+    bank = load_bank()
+    bank_qpos = jnp.asarray(bank["qpos"], jnp.float32)  # [4, N, nq]
+    bank_qvel = jnp.asarray(bank["qvel"], jnp.float32)
+    bank_act = jnp.asarray(bank["act"], jnp.float32)
+    n_bank = bank_qpos.shape[1]
+
+    def init_physics(key, task_id):
+        # A uniform draw from dm_control's (IK + rejection + settle) reset states of this task.
+        i = jax.random.randint(key, (), 0, n_bank)
+        return bank_qpos[task_id, i], bank_qvel[task_id, i], bank_act[task_id, i]
+
+    spec = DomainSpec(
+        domain="jaco",
+        tasks=TASKS,
+        mj_model=mj_model,
+        n_substeps=N_SUBSTEPS,
+        episode_frames=EPISODE_FRAMES,
+        ctrl_low=mj_model.actuator_ctrlrange[:, 0].copy(),
+        ctrl_high=mj_model.actuator_ctrlrange[:, 1].copy(),
+        init_physics=init_physics,
+        observe=observe,
+        rewards=(reward,) * len(TASKS),
+        settings=settings,
+        notes="MJX model changes vs dm_control: see mjx_model_from_dm_control and docs/ENVIRONMENTS_JACO.md",
+    )
+    return spec, mjx.put_model(mj_model)

@@ -1,0 +1,168 @@
+"""Env speed (and parity) benchmark.
+
+Speed (default): for each domain x settings x batch size, the compile time of `jit(vmap(env.step))` scanned over
+`--steps` control steps, and its steady-state time (best of `--repeats`, block_until_ready).
+
+    python scripts/benchmark_envs.py                                   # GPU defaults: batches 1 16 256 4096
+    python scripts/benchmark_envs.py --batch-sizes 1 16 --out cpu.md   # CPU
+
+Parity (`--parity`): candidate physics options vs dm_control from dm_control's own reset states (every task of
+the domain x `--seeds` seeds, the same uniform random actions): max |obs error| after 1, 5 and `--steps` control
+steps (mean and max over episodes), max |reward error| over all steps, and ms per control step of the batch.
+
+    python scripts/benchmark_envs.py --parity --domains walker --seeds 5 --steps 20
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402
+from envs import physics_settings  # noqa: E402
+from envs.base import Env  # noqa: E402
+
+O = physics_settings.Options
+CANDIDATES = {
+    "walker": {
+        "dmc (Newton 100/50)": O(),
+        "10/20": O(10, 20),
+        "4/8": O(4, 8),
+        "2/5": O(2, 5),
+        "2/5, no eulerdamp": O(2, 5, eulerdamp=False),
+    },
+    "quadruped": {
+        "dmc (Newton 100/50, 159 pairs)": O(),
+        "10/20, 159 pairs": O(10, 20),
+        "4/8, 159 pairs": O(4, 8),
+        "10/20, pruned": O(10, 20, prune_contacts=True),
+        "4/8, pruned": O(4, 8, prune_contacts=True),
+    },
+}
+
+
+def _env_available(task: str) -> bool:
+    try:
+        envs.make(task)
+        return True
+    except Exception:  # noqa: BLE001 (jaco is optional here)
+        return False
+
+
+def speed(domains, settings_list, batch_sizes, steps, repeats):
+    rows = []
+    for domain in domains:
+        task = envs.registry.PRIMAL_TASKS[domain]
+        for settings in settings_list:
+            env = envs.make(task, settings=settings)
+
+            @jax.jit
+            def run(state, key):
+                def body(state, k):
+                    a = jax.random.uniform(k, (state.obs.shape[0], env.action_size), minval=-1, maxval=1)
+                    state = jax.vmap(env.step)(state, a)
+                    return state, state.reward
+                state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
+                return state, rewards.sum()
+
+            for batch in batch_sizes:
+                state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+                t0 = time.perf_counter()
+                compiled = run.lower(state, jax.random.key(1)).compile()
+                compile_s = time.perf_counter() - t0
+                jax.block_until_ready(compiled(state, jax.random.key(1)))
+                best = float("inf")
+                for r in range(repeats):
+                    t0 = time.perf_counter()
+                    jax.block_until_ready(compiled(state, jax.random.key(2 + r)))
+                    best = min(best, time.perf_counter() - t0)
+                ms = 1e3 * best / steps
+                rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
+                print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
+    lines = ["| domain | settings | batch | compile s | ms/step | env-steps/s |", "|---|---|---|---|---|---|"]
+    lines += [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} |" for d, s, b, c, m, n in rows]
+    return lines
+
+
+def parity(domains, seeds, steps, candidates=None):
+    from envs import dmc_reference
+
+    lines = ["| domain | options | obs err 1 step (mean/max) | 5 steps | "
+             f"{steps} steps | reward err max | ms/step (B) |", "|---|---|---|---|---|---|---|"]
+    for domain in domains:
+        module = __import__(f"envs.{domain}", fromlist=["build_from_options"])
+        tasks = envs.DOMAINS[domain]
+        rng = np.random.default_rng(0)
+        n_act = {"walker": 6, "quadruped": 12}[domain]
+        acts = rng.uniform(-1, 1, (len(tasks) * seeds, steps, n_act)).astype(np.float32)
+        refs = [dmc_reference.rollout(f"{domain}_{t}", s, acts[i * seeds + s])
+                for i, t in enumerate(tasks) for s in range(seeds)]
+        qpos, qvel, act = (np.stack([r[0][j] for r in refs]).astype(np.float32) for j in range(3))
+        ref_obs = np.stack([r[2] for r in refs])  # [B, T+1, D]
+        ref_rew = np.stack([r[3] for r in refs])  # [B, T]
+        task_ids = np.repeat(np.arange(len(tasks)), seeds).astype(np.int32)
+        for name, opts in (candidates or CANDIDATES)[domain].items():
+            spec, mjx_model = module.build_from_options(opts, name)
+            env = Env(spec, tasks[0], mjx_model)
+
+            @jax.jit
+            def run(qpos, qvel, act, task_ids, actions):
+                state = jax.vmap(env.reset_from)(qpos, qvel, act, task_ids)
+
+                def body(state, a):
+                    state = jax.vmap(env.step)(state, a)
+                    return state, (state.obs, state.reward)
+
+                _, (obs, rew) = jax.lax.scan(body, state, jnp.swapaxes(actions, 0, 1))
+                return state.obs, jnp.swapaxes(obs, 0, 1), jnp.swapaxes(rew, 0, 1)
+
+            args = (qpos, qvel, act, task_ids, acts)
+            jax.block_until_ready(run(*args))
+            t0 = time.perf_counter()
+            obs0, obs, rew = jax.block_until_ready(run(*args))
+            ms = 1e3 * (time.perf_counter() - t0) / steps
+            err = np.abs(np.concatenate([np.asarray(obs0)[:, None], np.asarray(obs)], 1) - ref_obs).max(-1)
+            rerr = np.abs(np.asarray(rew) - ref_rew).max()
+            cell = lambda t: f"{err[:, t].mean():.2g} / {err[:, t].max():.2g}"  # noqa: E731
+            lines.append(f"| {domain} | {name} | {cell(1)} | {cell(5)} | {cell(steps)} | {rerr:.2g} | "
+                         f"{ms:.2f} ({len(task_ids)}) |")
+            print(lines[-1], flush=True)
+    return lines
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--domains", nargs="+", default=None)
+    p.add_argument("--settings", nargs="+", default=["dmc", physics_settings.DEFAULT])
+    p.add_argument("--batch-sizes", nargs="+", type=int, default=[1, 16, 256, 4096])
+    p.add_argument("--steps", type=int, default=None, help="control steps per measurement (speed 100, parity 20)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--parity", action="store_true")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--out", default=None, help="also write the markdown table to this file")
+    args = p.parse_args()
+    device = jax.devices()[0]
+    header = [f"<!-- {datetime.date.today()} {device.platform} {device.device_kind}: "
+              f"python scripts/benchmark_envs.py {' '.join(os.sys.argv[1:])} -->"]
+    if args.parity:
+        lines = parity(args.domains or ["walker", "quadruped"], args.seeds, args.steps or 20)
+    else:
+        domains = args.domains or (["walker", "quadruped"] + (["jaco"] if _env_available("jaco_reach_top_left")
+                                                              else []))
+        lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats)
+    text = "\n".join(header + lines)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

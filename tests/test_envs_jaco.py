@@ -1,0 +1,159 @@
+"""Jaco reach (envs/jaco.py) against URLB's dm_control composer task (SPEC §1.5, docs/ENVIRONMENTS_JACO.md).
+
+CPU; tests/conftest.py sets XLA_FLAGS=--xla_cpu_use_fusion_emitters=false (jaco's depth-12 chain).
+Every jitted function is built once (module fixtures) and vmapped over all starts.
+"""
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import envs
+from envs import jaco
+
+SEEDS = (0, 1)  # per task -> 8 dm_control episodes
+N_STEPS = 20
+
+
+@pytest.fixture(scope="module")
+def env():
+    return envs.make("jaco_reach_top_left", settings="dmc")
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """dm_control resets and 20 random-action steps for 4 tasks x SEEDS: starts, actions, obs, rewards."""
+    rng = np.random.default_rng(0)
+    out = dict(qpos=[], qvel=[], task_id=[], obs0=[], rew0=[], actions=[], obs=[], rew=[])
+    for k, task in enumerate(jaco.TASKS):
+        for seed in SEEDS:
+            dm_env = jaco.make_dm_control_env(task, seed=seed)
+            ts = dm_env.reset()
+            physics = dm_env.physics
+            spec = dm_env.action_spec()
+            out["qpos"].append(physics.data.qpos.copy())
+            out["qvel"].append(physics.data.qvel.copy())
+            out["task_id"].append(k)
+            out["obs0"].append(jaco.flat_observation(ts.observation))
+            out["rew0"].append(dm_env.task.get_reward(physics))
+            actions = rng.uniform(-1, 1, (N_STEPS, spec.shape[0])).astype(np.float32)
+            obs, rew = [], []
+            for a in actions:  # url_benchmark dmc.py: action_scale.Wrapper then ActionDType
+                ctrl = spec.minimum + (spec.maximum - spec.minimum) * (a.astype(np.float64) + 1) / 2
+                ts = dm_env.step(ctrl)
+                obs.append(jaco.flat_observation(ts.observation))
+                rew.append(ts.reward)
+            out["actions"].append(actions)
+            out["obs"].append(obs)
+            out["rew"].append(rew)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+@pytest.fixture(scope="module")
+def run_fn(env):
+    """jit(vmap(reset_from -> 20 steps)); compiled once, used for the dm_control and the bank starts."""
+    def run(qpos, qvel, task_id, actions):
+        state = env.reset_from(qpos, qvel, task_id=task_id)
+
+        def body(s, a):
+            s = env.step(s, a)
+            return s, (s.obs, s.reward)
+
+        _, (obs, rew) = jax.lax.scan(body, state, actions)
+        return state.obs, state.reward, obs, rew
+
+    return jax.jit(jax.vmap(run))
+
+
+@pytest.fixture(scope="module")
+def rollout(run_fn, reference):
+    out = run_fn(jnp.asarray(reference["qpos"], jnp.float32), jnp.asarray(reference["qvel"], jnp.float32),
+                 jnp.asarray(reference["task_id"], jnp.int32), jnp.asarray(reference["actions"]))
+    return [np.asarray(x) for x in out]
+
+
+# Observation blocks (composer order) for error reports.
+BLOCKS = {"arm_pos": slice(0, 12), "arm_torque": slice(12, 18), "arm_vel": slice(18, 24),
+          "finger_pos": slice(24, 27), "finger_vel": slice(27, 30), "pinch_pos": slice(30, 33),
+          "pinch_rmat": slice(33, 42), "duplo_angvel": slice(42, 45), "duplo_linvel": slice(45, 48),
+          "duplo_quat": slice(48, 52), "duplo_pos": slice(52, 55)}
+
+
+def test_model_changes_are_explicit():
+    m0 = jaco.load_dm_control_model()
+    m = jaco.mjx_model_from_dm_control(m0)
+    assert len(jaco.collision_pairs(m0)) == 185  # SPEC §1.5
+    assert len(jaco.collision_pairs(m)) == 36  # 13 mesh-plane, 1 box-plane, 8 cyl-plane, 14 box-mesh
+    assert len(jaco._ring_geoms(m0)) == 6 and not jaco._ring_geoms(m)
+    assert m.opt.noslip_iterations == 0 and m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    # Nothing else changed: masses, inertias, joints, actuators are the dm_control model's.
+    for name in ("body_mass", "body_inertia", "dof_armature", "dof_frictionloss", "actuator_gainprm",
+                 "jnt_range", "geom_size", "geom_friction"):
+        np.testing.assert_array_equal(getattr(m, name), getattr(m0, name), err_msg=name)
+
+
+def test_reset_matches_dm_control(env, reference, rollout):
+    obs0, rew0, _, _ = rollout
+    assert obs0.shape == (8, jaco.OBS_DIM)
+    np.testing.assert_allclose(obs0, reference["obs0"], atol=2e-4, rtol=1e-4)
+    np.testing.assert_allclose(rew0, reference["rew0"], atol=1e-5)
+
+
+def test_steps_match_dm_control(reference, rollout):
+    _, _, obs, rew = rollout
+    err = np.abs(obs - reference["obs"])  # [8, 20, 55]
+    report = {k: float(err[..., s].max()) for k, s in BLOCKS.items()}
+    print("max |obs error| over 20 steps:", report, "reward:", float(np.abs(rew - reference["rew"]).max()))
+    tol = {"arm_pos": 2e-3, "arm_torque": 0.15, "arm_vel": 2e-2, "finger_pos": 5e-3, "finger_vel": 0.3,
+           "pinch_pos": 2e-3, "pinch_rmat": 5e-3, "duplo_angvel": 1e-2, "duplo_linvel": 1e-2,
+           "duplo_quat": 1e-3, "duplo_pos": 1e-3}
+    for k, t in tol.items():
+        assert report[k] < t, (k, report[k])
+    np.testing.assert_allclose(rew, reference["rew"], atol=5e-3)
+
+
+def test_bank_matches_reset_distribution():
+    bank = jaco.load_bank()
+    m = jaco.load_dm_control_model()
+    d = mujoco.MjData(m)
+    pinch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, jaco.PINCH_SITE)
+    duplo = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, jaco.DUPLO_BODY)
+    lo, hi = np.asarray(jaco.TCP_BOX[0]), np.asarray(jaco.TCP_BOX[1])
+    offset = np.array([0.0, 0.0, 0.0])  # the TCP box is in world coordinates
+    assert bank["qpos"].shape[:2] == bank["qvel"].shape[:2] and bank["qpos"].shape[0] == 4
+    for k, task in enumerate(jaco.TASKS):
+        tcp, target, yaw = [], [], []
+        for q, v in zip(bank["qpos"][k], bank["qvel"][k]):
+            d.qpos[:], d.qvel[:] = q, v
+            mujoco.mj_forward(m, d)
+            tcp.append(d.site_xpos[pinch].copy())
+            target.append(d.xpos[duplo].copy())
+            w, x, y, z = d.xquat[duplo]
+            yaw.append(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+            # Pinch site pointing down (DOWN_QUATERNION): its z axis is -world z.
+            np.testing.assert_allclose(d.site_xmat[pinch].reshape(3, 3)[:, 2], [0, 0, -1], atol=1e-2)
+        tcp, target, yaw = map(np.asarray, (tcp, target, yaw))
+        assert np.all(tcp >= lo + offset - 1e-3) and np.all(tcp <= hi + offset + 1e-3), task
+        assert np.ptp(tcp[:, 2]) > 0.1 and np.ptp(tcp[:, 0]) > 0.1  # spread over the box
+        np.testing.assert_allclose(target[:, :2], np.broadcast_to(jaco.TARGETS[task][:2], target[:, :2].shape),
+                                   atol=2e-3)
+        assert np.all(np.abs(target[:, 2]) < 2e-3)  # settled on the floor
+        assert yaw.min() < -2.5 and yaw.max() > 2.5  # uniform yaw
+        fingers = bank["qpos"][k][:, 6:9]
+        assert np.all((fingers >= 0.15 - 1e-6) & (fingers <= 1.35 + 1e-6))
+        np.testing.assert_allclose(fingers, fingers[:, :1].repeat(3, 1), atol=1e-6)  # one closure for all 3
+        np.testing.assert_array_equal(bank["qvel"][k][:, :9], 0)  # arm and hand frozen while settling
+
+
+def test_batched_reset_and_step(env, run_fn, reference):
+    n = len(reference["task_id"])  # 8 = 4 tasks x 2 (the shape run_fn was compiled for)
+    task_ids = jnp.asarray(np.arange(n) % 4, jnp.int32)
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(1), n), task_ids)
+    assert state.obs.shape == (n, jaco.OBS_DIM) and env.action_size == 9
+    assert env.episode_length == 250
+    np.testing.assert_array_equal(state.task_id, task_ids)
+    actions = jax.random.uniform(jax.random.key(2), (n, N_STEPS, 9), minval=-1, maxval=1)
+    obs0, rew0, obs, rew = map(np.asarray, run_fn(state.data.qpos, state.data.qvel, task_ids, actions))
+    np.testing.assert_allclose(obs0, np.asarray(state.obs), atol=1e-6)
+    assert np.all(np.isfinite(obs)) and np.all((rew >= 0) & (rew <= 1)) and np.all((rew0 >= 0) & (rew0 <= 1))

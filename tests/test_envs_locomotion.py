@@ -1,0 +1,153 @@
+"""Walker and quadruped vs dm_control: observations, rewards, short trajectories and reset distributions (CPU).
+
+One env per domain and settings (module fixtures), so each jitted function compiles once; the task is data
+(`task_id`), so every task runs through the same compiled functions.
+"""
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import envs
+from envs import dmc_reference
+from envs.quadruped import make_height_fn
+
+TASKS = [t for t in envs.TASKS if t.split("_")[0] in ("walker", "quadruped")]
+SEEDS = (0, 1)
+STEPS = 20
+# "dmc" settings: MJX runs float32, MuJoCo float64; a falling walker/quadruped under random actions amplifies
+# the rounding (chaos), so the bound is loose after 20 steps and tight after 1 (measured: docs/ENVIRONMENTS.md).
+ATOL_1, ATOL_5, ATOL_20, REWARD_ATOL = 1e-4, 0.05, 3.0, 0.02
+
+
+@pytest.fixture(scope="module", params=["dmc", "fast"])
+def fns(request):
+    """Per (domain, settings): jitted reset_from and a 20-step rollout, vmapped over (task, seed) episodes."""
+    out = {}
+    for domain in ("walker", "quadruped"):
+        env = envs.make(envs.registry.PRIMAL_TASKS[domain], settings=request.param)
+
+        def reset_from(qpos, qvel, act, task_id, env=env):
+            state = env.reset_from(qpos, qvel, act, task_id=task_id)
+            return state.obs, env._reward(state.data, state.task_id)
+
+        def rollout(qpos, qvel, act, task_id, actions, env=env):
+            def body(state, a):
+                state = env.step(state, a)
+                return state, (state.obs, state.reward)
+            return jax.lax.scan(body, env.reset_from(qpos, qvel, act, task_id=task_id), actions)[1]
+
+        out[domain] = env, jax.jit(jax.vmap(reset_from)), jax.jit(jax.vmap(rollout))
+    return request.param, out
+
+
+@pytest.fixture(scope="module")
+def references():
+    """dm_control rollouts of every task x seed under the same random actions."""
+    refs = {}
+    for task in TASKS:
+        n_act = 6 if task.startswith("walker") else 12
+        actions = np.random.default_rng(1).uniform(-1, 1, (len(SEEDS), STEPS, n_act)).astype(np.float32)
+        refs[task] = actions, [dmc_reference.rollout(task, s, actions[i]) for i, s in enumerate(SEEDS)]
+    return refs
+
+
+def _batch(task, refs, env):
+    actions, rolls = refs[task]
+    qpos, qvel, act = (np.stack([r[0][j] for r in rolls]).astype(np.float32) for j in range(3))
+    task_id = np.full(len(rolls), env.tasks.index(task.split("_", 1)[1]), np.int32)
+    return (qpos, qvel, act, task_id), actions, rolls
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_reset_from_matches_dm_control(task, fns, references):
+    _, f = fns
+    env, reset_from, _ = f[task.split("_")[0]]
+    args, _, rolls = _batch(task, references, env)
+    obs, reward = reset_from(*args)
+    np.testing.assert_allclose(obs, np.stack([r[2][0] for r in rolls]), atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(reward, [r[1] for r in rolls], atol=1e-5)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_trajectory_close_to_dm_control(task, fns, references):
+    settings, f = fns
+    env, _, rollout = f[task.split("_")[0]]
+    args, actions, rolls = _batch(task, references, env)
+    obs, reward = rollout(*args, actions)
+    err = np.abs(np.asarray(obs) - np.stack([r[2][1:] for r in rolls])).max(-1)  # [seed, step]
+    rerr = np.abs(np.asarray(reward) - np.stack([r[3] for r in rolls])).max()
+    print(f"{task} {settings}: obs err 1/5/20 steps {err[:, 0].max():.2g} {err[:, 4].max():.2g} "
+          f"{err[:, -1].max():.2g}, reward err {rerr:.2g}")
+    assert np.all(np.isfinite(obs))
+    if settings == "dmc":
+        assert err[:, 0].max() < ATOL_1
+        assert err[:, 4].max() < ATOL_5
+        assert err.max() < ATOL_20
+        assert rerr < REWARD_ATOL
+    else:  # the default ("fast") setting: see docs/ENVIRONMENTS.md for the measured errors
+        assert err[:, 0].max() < 1e-2
+        assert err.max() < 10.0
+        assert rerr < 0.2
+
+
+def _dmc_resets(task, n):
+    ref = dmc_reference.Reference(task, seed=123)
+    return np.stack([ref.reset()[0] for _ in range(n)])
+
+
+def test_walker_reset_distribution(fns):
+    env = fns[1]["walker"][0]
+    qpos = np.asarray(jax.jit(jax.vmap(lambda k: env.reset(k).data.qpos))(jax.random.split(jax.random.key(0), 2000)))
+    ref = _dmc_resets("walker_stand", 300)
+    np.testing.assert_array_equal(qpos[:, :2], 0.0)  # rootz, rootx are not randomised
+    lo = np.where(env.mj_model.jnt_limited, env.mj_model.jnt_range[:, 0], -np.pi)
+    hi = np.where(env.mj_model.jnt_limited, env.mj_model.jnt_range[:, 1], np.pi)
+    assert np.all(qpos[:, 2:] >= lo[2:]) and np.all(qpos[:, 2:] <= hi[2:])
+    assert np.all(ref[:, 2:] >= lo[2:]) and np.all(ref[:, 2:] <= hi[2:])
+    # uniform on each range: means agree within ~4 standard errors of the dm_control sample
+    se = (hi[2:] - lo[2:]) / np.sqrt(12 * len(ref))
+    np.testing.assert_array_less(np.abs(qpos[:, 2:].mean(0) - ref[:, 2:].mean(0)), 4 * se)
+    np.testing.assert_allclose(qpos[:, 2:].std(0), (hi[2:] - lo[2:]) / np.sqrt(12), rtol=0.05)
+
+
+def test_quadruped_reset_distribution(fns):
+    env = fns[1]["quadruped"][0]
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 2000))
+    qpos, obs = np.asarray(states.data.qpos), np.asarray(states.obs)
+    ref = _dmc_resets("quadruped_walk", 300)
+    np.testing.assert_array_equal(qpos[:, :2], 0.0)
+    np.testing.assert_array_equal(qpos[:, 7:], 0.0)
+    np.testing.assert_allclose(np.linalg.norm(qpos[:, 3:7], axis=1), 1.0, atol=1e-5)
+    upright = obs[:, 47]  # torso xmat zz: uniform on [-1, 1] for a uniform rotation
+    assert abs(upright.mean()) < 0.05 and abs(upright.var() - 1 / 3) < 0.03
+    # initial height: same distribution as dm_control's (two-sample KS) and on its 0.01 grid
+    z, z_ref = qpos[:, 2], ref[:, 2]
+    assert np.allclose(np.round(z / 0.01) * 0.01, z, atol=1e-5)
+    grid = np.sort(np.concatenate([z, z_ref]))
+    ks = np.abs(np.searchsorted(np.sort(z), grid, "right") / len(z)
+                - np.searchsorted(np.sort(z_ref), grid, "right") / len(z_ref)).max()
+    assert ks < 1.63 * np.sqrt((len(z) + len(z_ref)) / (len(z) * len(z_ref)))  # alpha = 0.01
+    assert abs(z.mean() - z_ref.mean()) < 0.02
+    # dm_control's full contact set: no contact at the reset height, a contact 0.01 lower (when above 0)
+    model = dmc_reference.Reference("quadruped_walk", seed=0).physics.model.ptr
+    data = mujoco.MjData(model)
+    for q in qpos[:50].astype(np.float64):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        assert data.ncon == 0
+        if q[2] > 0.005:
+            data.qpos[2] = q[2] - 0.01
+            mujoco.mj_forward(model, data)
+            assert data.ncon > 0
+
+
+def test_quadruped_height_search_is_dm_controls():
+    """The analytic height equals dm_control's `_find_non_contacting_height` for its own orientations."""
+    ref = dmc_reference.Reference("quadruped_walk", seed=7)
+    qpos = np.stack([ref.reset()[0] for _ in range(100)])
+    height_np = make_height_fn(ref.physics.model.ptr, np)
+    np.testing.assert_array_equal([height_np(q[3:7]) for q in qpos], qpos[:, 2])
+    height_jnp = jax.jit(jax.vmap(make_height_fn(ref.physics.model.ptr, jnp)))
+    np.testing.assert_allclose(height_jnp(jnp.asarray(qpos[:, 3:7], jnp.float32)), qpos[:, 2], atol=1e-6)

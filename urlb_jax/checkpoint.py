@@ -1,0 +1,120 @@
+"""Snapshots and resumable checkpoints on disk (orbax), each with its config beside it.
+
+Layout of a run directory (`run_dir(cfg)`):
+    config.json                      the PipelineConfig that produced everything below
+    snapshots/<frames>/              pre-trained agent + method state, all seeds stacked on axis 0
+    checkpoints/pretrain/            the whole learner state (replay included) + progress, for resume
+    checkpoints/finetune_<snap>/     the same for a fine-tune
+Writes are atomic: orbax writes into a temporary directory and renames it when complete, and json files
+go through a temporary file and os.replace, so a killed run never leaves a half-written snapshot.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+from urlb_jax.config import PipelineConfig, check_snapshot_compatible, config_from_json
+
+
+def run_dir(root: str | os.PathLike, cfg: PipelineConfig) -> Path:
+    """URLB's snapshot layout: <root>/<obs_type>/<domain>/<method>."""
+    return Path(root) / cfg.obs_type / cfg.domain / cfg.method
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def write_config(directory: Path, cfg: PipelineConfig) -> None:
+    write_text_atomic(directory / "config.json", cfg.to_json())
+
+
+def read_config(directory: Path) -> PipelineConfig:
+    path = Path(directory) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"no config.json in {directory}: not a urlb_jax run directory")
+    return config_from_json(path.read_text())
+
+
+def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
+    """Writes `tree` (and optionally progress.json) into a temp dir, then renames it into place."""
+    path = Path(path).absolute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".tmp-{path.name}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    host_tree = jax.tree.map(np.asarray, tree)
+    with ocp.StandardCheckpointer() as ckptr:
+        ckptr.save(tmp / "tree", host_tree)
+    if extra_json is not None:
+        (tmp / "progress.json").write_text(json.dumps(extra_json))
+    if path.exists():  # replace an older version only once the new one is complete
+        old = path.parent / f".old-{path.name}"
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(path, old)
+        os.replace(tmp, path)
+        shutil.rmtree(old)
+    else:
+        os.replace(tmp, path)
+
+
+def _restore_tree(path: Path, like: Any) -> Any:
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype)
+                            if not hasattr(x, "sharding") else jax.ShapeDtypeStruct(x.shape, x.dtype),
+                            like)
+    with ocp.StandardCheckpointer() as ckptr:
+        return ckptr.restore(Path(path).absolute() / "tree", abstract)
+
+
+def save_snapshot(directory: Path, frames: int, snapshot: Any, cfg: PipelineConfig) -> Path:
+    write_config(directory, cfg)
+    path = Path(directory) / "snapshots" / str(frames)
+    _save_tree(path, snapshot)
+    return path
+
+
+def available_snapshots(directory: Path) -> list[int]:
+    d = Path(directory) / "snapshots"
+    return sorted(int(p.name) for p in d.iterdir() if p.name.isdigit()) if d.exists() else []
+
+
+def load_snapshot(directory: Path, frames: int, like: Any, cfg: PipelineConfig) -> Any:
+    """Restores the snapshot at `frames` shaped like `like`; a missing or mismatched one raises."""
+    directory = Path(directory)
+    saved_cfg = read_config(directory)
+    check_snapshot_compatible(saved_cfg, cfg)
+    path = directory / "snapshots" / str(frames)
+    if not path.exists():
+        raise FileNotFoundError(
+            f"no snapshot at {frames} frames in {directory}; available: {available_snapshots(directory)}")
+    try:
+        return _restore_tree(path, like)
+    except Exception as e:  # shapes or structure differ from this config's agent
+        raise ValueError(f"snapshot {path} does not match this config's agent: {e}") from e
+
+
+def save_checkpoint(path: Path, state: Any, progress: dict) -> None:
+    """The whole learner state and the host-side progress (next chunk, logs so far), in one atomic
+    directory rename so the two always agree."""
+    _save_tree(Path(path), state, extra_json=progress)
+
+
+def load_checkpoint(path: Path, like: Any) -> tuple[Any, dict] | None:
+    path = Path(path)
+    if not (path / "progress.json").exists():
+        return None
+    progress = json.loads((path / "progress.json").read_text())
+    return _restore_tree(path, like), progress

@@ -1,0 +1,44 @@
+"""Shared command-line handling for scripts/: a preset, then tyro over PipelineConfig's fields."""
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import sys
+
+import tyro
+
+from urlb_jax import config as config_lib
+
+PRESETS = {"paper": config_lib.PipelineConfig, "smoke": config_lib.smoke}
+
+
+def _parse_hparam(text: str):
+    if "=" not in text:
+        raise SystemExit(f"--hparam expects key=value, got {text!r}")
+    k, v = text.split("=", 1)
+    try:
+        return k, ast.literal_eval(v)
+    except (ValueError, SyntaxError):
+        return k, v
+
+
+def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.PipelineConfig, argparse.Namespace]:
+    """`--preset {paper,smoke}` picks the defaults; every PipelineConfig field is then a flag
+    (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
+    hyperparameter; `--out DIR` is the runs root."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", choices=sorted(PRESETS), default="paper")
+    pre.add_argument("--out", default="runs")
+    pre.add_argument("--hparam", action="append", default=[])
+    pre.add_argument("--no-progress", action="store_true")
+    known, rest = pre.parse_known_args(argv)
+    default = PRESETS[known.preset](**preset_overrides)
+    cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
+                   + "\n\nAlso: --preset {paper,smoke} (defaults), --out DIR, --hparam key=value, --no-progress.")
+    if known.hparam:
+        hp = dict(cfg.method_hparams)
+        hp.update(_parse_hparam(h) for h in known.hparam)
+        cfg = dataclasses.replace(cfg, method_hparams=tuple(sorted(hp.items())))
+    return cfg, known

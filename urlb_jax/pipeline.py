@@ -1,0 +1,285 @@
+"""The compiled URLB loops: reward-free pre-training with snapshots, fine-tuning, evaluation.
+
+Ports the loop of url_benchmark pretrain.py / finetune.py (SPEC §6.2) as pure per-seed functions that are
+vmapped over seeds (and over seed x task in fine-tuning) and jit-compiled. The host drives them in chunks
+(between chunks: progress, CSV logs, snapshots, checkpoints); each chunk is one compiled `lax.scan`.
+
+One *vector step* advances the E envs of a seed by one agent step. Schedule predicates (episode end,
+update due, skill resample) depend only on the global vector-step index `g`, which is the same for every
+seed, so under vmap they stay real `lax.cond`s rather than selects (STYLE.md).
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from agents import ddpg as ddpg_lib
+from agents.base import Method, make_method
+from envs import registry
+from envs.base import EnvState
+from urlb_jax import replay
+from urlb_jax.config import PipelineConfig
+from urlb_jax.types import Array
+
+
+@struct.dataclass
+class LearnerState:
+    """Everything one seed (or one seed x task fine-tune) carries between vector steps."""
+
+    agent: Any  # ddpg.DDPGState
+    method: Any  # the method's own pytree (params, optimiser states, running stats, queues)
+    buffer: replay.ReplayState
+    env: EnvState  # [E]
+    skill: Array  # [E, skill_dim] the skill (URLB "meta") each env acts with
+    fixed_skill: Array  # [skill_dim] APS fine-tuning: the regressed task, once solved
+    use_fixed_skill: Array  # [] bool
+    episode_return: Array  # [E] return of the episode in progress
+    last_return: Array  # [E] return of the last finished episode
+    key: Array
+
+
+class Snapshot(NamedTuple):
+    agent: Any
+    method: Any
+
+
+class Pipeline:
+    """Static pieces (env, DDPG, method) and the pure per-seed functions built from them."""
+
+    def __init__(self, cfg: PipelineConfig, task: str | None = None):
+        self.cfg = cfg
+        self.env = registry.make(
+            f"{cfg.domain}_{task or cfg.primal_task}", cfg.obs_type,
+            action_repeat=cfg.action_repeat, settings=cfg.physics,
+        )
+        cfg.validate(self.env.episode_frames)
+        self.task_ids = tuple(self.env.tasks.index(t) for t in cfg.tasks)
+        obs_dim, act_dim = self.env.observation_size, self.env.action_size
+        self.method: Method = make_method(cfg.method, obs_dim, act_dim, **dict(cfg.method_hparams))
+        self.skill_dim = self.method.skill_dim
+        self.ddpg = ddpg_lib.make_ddpg(
+            cfg.ddpg, obs_dim, act_dim, skill_dim=self.skill_dim, critic_dim=self.method.critic_dim)
+        self.E = cfg.num_envs
+        self.L = self.env.episode_length  # agent steps per episode
+        upd = cfg.ddpg.update_every_steps
+        self.updates_per_vector_step = max(self.E // upd, 1)
+        self.seed_steps = cfg.ddpg.num_seed_frames // cfg.action_repeat
+
+    # ------------------------------------------------------------------ pieces
+    def _skills(self, ls_fixed, use_fixed, key, n):
+        fresh = jax.vmap(self.method.sample_skill)(jax.random.split(key, n))
+        return jnp.where(use_fixed, jnp.broadcast_to(ls_fixed, fresh.shape), fresh)
+
+    def _start_episodes(self, buffer, key, task_id, fixed, use_fixed):
+        k_env, k_skill = jax.random.split(key)
+        env_state = jax.vmap(self.env.reset)(
+            jax.random.split(k_env, self.E), jnp.full((self.E,), task_id, jnp.int32))
+        skill = self._skills(fixed, use_fixed, k_skill, self.E)
+        return replay.begin_episodes(buffer, env_state.obs, skill), env_state, skill
+
+    def _init_learner(self, agent, mstate, key, task_id, frames):
+        buffer = replay.init(
+            self.cfg.replay_slots(self.L, frames), self.L, self.env.observation_shape,
+            self.env.action_size, self.skill_dim, self.E,
+        )
+        fixed = jnp.zeros((self.skill_dim,), jnp.float32)
+        key, k_start = jax.random.split(key)
+        buffer, env_state, skill = self._start_episodes(buffer, k_start, task_id, fixed, False)
+        zeros = jnp.zeros((self.E,), jnp.float32)
+        return LearnerState(agent, mstate, buffer, env_state, skill, fixed, jnp.zeros((), bool),
+                            zeros, zeros, key)
+
+    def _gradient_step(self, reward_free: bool):
+        method, ddpg, cfg = self.method, self.ddpg, self.cfg
+
+        def step(carry, key):
+            agent, mstate, buffer = carry
+            k_sample, k_method, k_reward, k_ddpg = jax.random.split(key, 4)
+            batch = replay.sample(buffer, k_sample, cfg.ddpg.batch_size, cfg.ddpg.nstep,
+                                  cfg.ddpg.discount)
+            metrics = {}
+            if reward_free:
+                # URLB order (agent/icm.py:update): aux update, then reward with the updated nets.
+                mstate, m_method = method.update(mstate, batch, k_method)
+                mstate, intr = method.reward(mstate, batch, k_reward)
+                intr = jax.lax.stop_gradient(intr)
+                metrics.update(m_method)
+                metrics["intr_reward"] = jnp.mean(intr)
+                batch = batch._replace(reward=intr)
+            else:
+                metrics["extr_reward"] = jnp.mean(batch.reward)
+            agent, m_ddpg = ddpg.update(agent, batch, k_ddpg)
+            metrics.update(m_ddpg)
+            return (agent, mstate, buffer), metrics
+
+        return step
+
+    def _vector_step(self, reward_free: bool, skill_every: int):
+        """One agent step of all E envs, replay writes, episode ends, and E/2 gradient steps."""
+        E, L = self.E, self.L
+        grad_step = self._gradient_step(reward_free)
+        method = self.method
+        n_upd = self.updates_per_vector_step
+        upd_every = self.cfg.ddpg.update_every_steps
+
+        def metrics_shape(ls):
+            carry = (ls.agent, ls.method, ls.buffer)
+            out = jax.eval_shape(grad_step, carry, jax.random.PRNGKey(0))[1]
+            return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), out)
+
+        def vstep(ls: LearnerState, g):
+            pos = g % L  # index of this action within the episode (the same for every env and seed)
+            key, k_skill, k_act, k_upd, k_reg, k_start = jax.random.split(ls.key, 6)
+            skill = ls.skill
+            if skill_every > 0:
+                # URLB update_meta: resample when global_step % every == 0.
+                new = self._skills(ls.fixed_skill, ls.use_fixed_skill, k_skill, E)
+                skill = jax.lax.cond(g % skill_every == 0, lambda: new, lambda: skill)
+            ls = ls.replace(key=key)
+            if not reward_free and method.regress_skill is not None:
+                ls, skill = self._maybe_regress(ls, skill, g, k_reg)
+
+            action = self.ddpg.act(ls.agent, ls.env.obs, skill, k_act, g * E, False,
+                                   num_expl_steps=self.seed_steps)  # [E, A]
+            env_state = jax.vmap(self.env.step)(ls.env, action)
+            buffer = replay.add_step(ls.buffer, pos + 1, env_state.obs, action, env_state.reward,
+                                     env_state.discount, skill)
+            ep_ret = ls.episode_return + env_state.reward
+
+            def end_episode(args):
+                buffer, env_state, skill, ep_ret, last = args
+                buffer = replay.end_episodes(buffer)
+                buffer, env_state, skill = self._start_episodes(
+                    buffer, k_start, env_state.task_id[0], ls.fixed_skill, ls.use_fixed_skill)
+                return buffer, env_state, skill, jnp.zeros_like(ep_ret), ep_ret
+
+            buffer, env_state, skill, ep_ret, last = jax.lax.cond(
+                pos == L - 1, end_episode, lambda a: a,
+                (buffer, env_state, skill, ep_ret, ls.last_return))
+
+            # Updates: URLB updates when step >= num_seed_frames // AR and step % 2 == 0. With E envs
+            # that is E/2 updates per vector step; we also wait for the first finished episodes.
+            due = (g * E >= self.seed_steps) & (g >= L)
+            if E == 1:
+                due = due & (g % upd_every == 0)
+            carry = (ls.agent, ls.method, buffer)
+
+            def do_updates(carry):
+                carry, m = jax.lax.scan(grad_step, carry, jax.random.split(k_upd, n_upd))
+                return carry, jax.tree.map(jnp.mean, m)
+
+            zero_m = metrics_shape(ls.replace(buffer=buffer))
+            (agent, mstate, buffer), metrics = jax.lax.cond(
+                due, do_updates, lambda c: (c, zero_m), carry)
+            metrics = dict(metrics, updated=due.astype(jnp.float32),
+                           episode_return=jnp.mean(last))
+            ls = ls.replace(agent=agent, method=mstate, buffer=buffer, env=env_state, skill=skill,
+                            episode_return=ep_ret, last_return=last)
+            return ls, metrics
+
+        return vstep
+
+    def _maybe_regress(self, ls, skill, g, key):
+        """APS fine-tuning (url_benchmark finetune.py + aps.py:regress_meta): after num_init_steps, every
+        update_task_every_step steps, regress the task from >= lstsq_batch_size replay samples of the
+        extrinsic reward; the result is used for acting, eval and later resets."""
+        m = self.method
+        every = max(m.skill_every // self.cfg.action_repeat, 1)
+        init_steps = getattr(m, "regress_after_steps", 4096) // self.cfg.action_repeat
+        n_batches = -(-getattr(m, "regress_samples", 4096) // self.cfg.ddpg.batch_size)
+        due = (g * self.E > init_steps) & (g % every == 0) & (g >= self.L)
+
+        def regress(args):
+            ls, skill = args
+            keys = jax.random.split(key, n_batches + 1)
+            batches = [replay.sample(ls.buffer, k, self.cfg.ddpg.batch_size, self.cfg.ddpg.nstep,
+                                     self.cfg.ddpg.discount) for k in keys[:-1]]
+            obs = jnp.concatenate([b.obs for b in batches])
+            rew = jnp.concatenate([b.reward for b in batches])
+            task = m.regress_skill(ls.method, obs, rew, keys[-1])
+            ls = ls.replace(fixed_skill=task, use_fixed_skill=jnp.ones((), bool))
+            return ls, jnp.broadcast_to(task, skill.shape)
+
+        return jax.lax.cond(due, regress, lambda a: a, (ls, skill))
+
+    def _run_steps(self, reward_free, skill_every):
+        vstep = self._vector_step(reward_free, skill_every)
+
+        def run(ls, start, n):
+            ls, metrics = jax.lax.scan(vstep, ls, start + jnp.arange(n, dtype=jnp.int32))
+            upd = metrics.pop("updated")
+            mean_upd = lambda x: jnp.sum(x * upd) / jnp.maximum(jnp.sum(upd), 1.0)  # noqa: E731
+            ep = metrics.pop("episode_return")
+            out = jax.tree.map(mean_upd, metrics)
+            out["episode_return"] = ep[-1]
+            out["num_updates"] = jnp.sum(upd) * self.updates_per_vector_step
+            return ls, out
+
+        return run
+
+    # ------------------------------------------------------------------ per-seed entry points
+    def init_pretrain(self, key) -> LearnerState:
+        k_agent, k_method, key = jax.random.split(key, 3)
+        return self._init_learner(self.ddpg.init(k_agent), self.method.init(k_method), key,
+                                  self.env.task_id, self.cfg.pretrain_frames)
+
+    def pretrain_chunk(self, ls: LearnerState, chunk: Array):
+        """Runs `pretrain_chunk_frames` frames; `chunk` is the (unbatched) chunk index."""
+        n = self.cfg.pretrain_chunk_frames // self.cfg.frames_per_vector_step
+        run = self._run_steps(True, self.method.skill_every)
+        return run(ls, chunk * n, n)
+
+    def init_finetune(self, snapshot: Snapshot | None, task_id, key) -> LearnerState:
+        """URLB init_from: fresh agent, then copy actor + critic trunk (Proto: full critic) from the
+        snapshot. snapshot=None is the from-scratch baseline, the same code path otherwise."""
+        k_agent, k_method, key = jax.random.split(key, 3)
+        fresh_agent, fresh_method = self.ddpg.init(k_agent), self.method.init(k_method)
+        if snapshot is None:
+            agent, mstate = fresh_agent, fresh_method
+        else:
+            agent = self.ddpg.init_from(fresh_agent, snapshot.agent,
+                                        transfer_full_critic=self.method.transfer_full_critic)
+            mstate = self.method.finetune_state(snapshot.method, fresh_method)
+        return self._init_learner(agent, mstate, key, task_id, self.cfg.finetune_frames)
+
+    def finetune_block(self, ls: LearnerState, block: Array):
+        """Trains `eval_every_frames` frames with the extrinsic reward, then evaluates."""
+        n = self.cfg.eval_every_frames // self.cfg.frames_per_vector_step
+        run = self._run_steps(False, self.method.finetune_skill_every)
+        ls, metrics = run(ls, block * n, n)
+        key, k_eval = jax.random.split(ls.key)
+        ls = ls.replace(key=key)
+        return ls, metrics, self.evaluate(ls, k_eval)
+
+    def evaluate(self, ls: LearnerState, key) -> Array:
+        """Mean return of `num_eval_episodes` deterministic episodes (run in parallel). URLB draws one
+        meta per eval, shared by all episodes (SPEC §6.3)."""
+        n = self.cfg.num_eval_episodes
+        k_skill, k_env = jax.random.split(key)
+        skill = self._skills(ls.fixed_skill, ls.use_fixed_skill, k_skill, 1)
+        skill = jnp.broadcast_to(skill, (n, self.skill_dim))
+        task = jnp.full((n,), ls.env.task_id[0], jnp.int32)
+        states = jax.vmap(self.env.reset)(jax.random.split(k_env, n), task)
+
+        def body(carry, _):
+            s, ret = carry
+            a = self.ddpg.act(ls.agent, s.obs, skill, key, 0, True)
+            s = jax.vmap(self.env.step)(s, a)
+            return (s, ret + s.reward), None
+
+        (_, ret), _ = jax.lax.scan(body, (states, jnp.zeros((n,))), None, length=self.L)
+        return jnp.mean(ret)
+
+
+def seed_keys(cfg: PipelineConfig) -> Array:
+    """[num_seeds, 2] keys; seed i of the batch is PRNGKey(cfg.seed + i), so a seed run alone
+    (num_seeds=1, seed=cfg.seed + i) gives the same result as inside the batch."""
+    return jax.vmap(jax.random.PRNGKey)(cfg.seed + jnp.arange(cfg.num_seeds))
+
+
+def finetune_key(seed_key: Array, task_id: Array, snapshot_frames: int) -> Array:
+    key = jax.random.fold_in(seed_key, 7)  # a stream apart from pre-training's
+    return jax.random.fold_in(jax.random.fold_in(key, task_id), snapshot_frames)

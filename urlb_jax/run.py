@@ -1,0 +1,177 @@
+"""Host drivers: run the compiled chunks, show progress, write logs, snapshots, checkpoints and results.
+
+`run_pretrain` and `run_finetune` are what scripts/pretrain.py and scripts/finetune.py call.
+Results (the contract with urlb_jax.evaluate / scripts/report.py): `results.csv`, one row per evaluation,
+columns RESULT_COLUMNS.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from urlb_jax import checkpoint
+from urlb_jax.config import PipelineConfig
+from urlb_jax.pipeline import Pipeline, Snapshot, finetune_key, seed_keys
+
+RESULT_COLUMNS = ("obs_type", "domain", "task", "method", "pretrain_frames", "seed", "frame",
+                  "episode_reward")
+
+
+def _csv_text(rows: list[dict], columns) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns))
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _metric_rows(metrics, seeds, **fixed) -> list[dict]:
+    """Per-seed rows from a dict of [num_learners] arrays."""
+    host = {k: np.asarray(v) for k, v in metrics.items()}
+    return [dict(fixed, seed=int(s), **{k: float(v[i]) for k, v in host.items()})
+            for i, s in enumerate(seeds)]
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    if rows:
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+        checkpoint.write_text_atomic(path, _csv_text(rows, columns))
+
+
+def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
+                 stop_after_chunks: int | None = None) -> dict[int, Snapshot]:
+    """Reward-free pre-training of cfg.num_seeds seeds at once; returns {frames: Snapshot} and writes
+    snapshots to disk. Resumes from the last checkpoint if one exists (and checkpointing is on).
+    `stop_after_chunks` ends the process early (as a kill would), for resume tests."""
+    pipe = Pipeline(cfg)
+    directory = checkpoint.run_dir(out_root, cfg)
+    checkpoint.write_config(directory, cfg)
+    seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
+    init = jax.jit(jax.vmap(pipe.init_pretrain))
+    chunk_fn = jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=0)
+    n_chunks = cfg.pretrain_frames // cfg.pretrain_chunk_frames
+
+    ls = init(seed_keys(cfg))
+    start, rows = 0, []
+    ckpt_dir = directory / "checkpoints" / "pretrain"
+    if cfg.checkpoint_every_chunks:
+        restored = checkpoint.load_checkpoint(ckpt_dir, ls)
+        if restored is not None:
+            ls, prog = restored
+            start, rows = prog["next_chunk"], prog["rows"]
+    snapshots = {}
+    bar = tqdm(total=cfg.pretrain_frames, initial=start * cfg.pretrain_chunk_frames,
+               desc=f"pretrain {cfg.domain}/{cfg.method}", unit="frame", disable=not progress)
+    t0 = time.perf_counter()
+    for c in range(start, n_chunks):
+        ls, metrics = chunk_fn(ls, jnp.int32(c))
+        jax.block_until_ready(metrics)
+        frames = (c + 1) * cfg.pretrain_chunk_frames
+        rows += _metric_rows(metrics, seeds, frame=frames)
+        if frames in cfg.snapshots:
+            snap = jax.tree.map(jnp.copy, Snapshot(ls.agent, ls.method))  # ls is donated next
+            snapshots[frames] = snap
+            checkpoint.save_snapshot(directory, frames, snap, cfg)
+        _write_rows(directory / "pretrain_metrics.csv", rows)
+        if cfg.checkpoint_every_chunks and (c + 1) % cfg.checkpoint_every_chunks == 0:
+            checkpoint.save_checkpoint(ckpt_dir, ls, {"next_chunk": c + 1, "rows": rows})
+        bar.update(cfg.pretrain_chunk_frames)
+        bar.set_postfix(fps=f"{(c + 1 - start) * cfg.pretrain_chunk_frames * cfg.num_seeds / (time.perf_counter() - t0):.0f}",
+                        intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
+        if stop_after_chunks is not None and c + 1 - start >= stop_after_chunks:
+            break
+    bar.close()
+    return snapshots
+
+
+def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
+                 snapshot: Snapshot | None = None, progress: bool = True,
+                 stop_after_blocks: int | None = None) -> list[dict]:
+    """Fine-tunes every (seed, task) pair at once from the snapshot at `snapshot_frames` (0: from
+    scratch, the random-init baseline). The snapshot comes from memory or, if None, from disk.
+    Returns and writes the result rows (RESULT_COLUMNS)."""
+    pipe = Pipeline(cfg)
+    directory = checkpoint.run_dir(out_root, cfg)
+    tasks = cfg.tasks
+    seeds = np.repeat(np.arange(cfg.num_seeds), len(tasks))  # learner i = (seed, task) pair
+    task_ids = jnp.asarray(np.tile(pipe.task_ids, cfg.num_seeds), jnp.int32)
+    keys = jax.vmap(finetune_key, in_axes=(0, 0, None))(
+        seed_keys(cfg)[seeds], task_ids, snapshot_frames)
+
+    if snapshot_frames and snapshot is None:
+        like = jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
+                              seed_keys(cfg))
+        snapshot = checkpoint.load_snapshot(directory, snapshot_frames, like, cfg)
+    if snapshot_frames:
+        per_learner = jax.tree.map(lambda x: jnp.asarray(x)[seeds], snapshot)
+        init = jax.jit(jax.vmap(pipe.init_finetune))
+        ls = init(per_learner, task_ids, keys)
+    else:
+        init = jax.jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k)))
+        ls = init(task_ids, keys)
+    method_name = "random_init" if not snapshot_frames else cfg.method
+    fixed = dict(obs_type=cfg.obs_type, domain=cfg.domain, method=method_name,
+                 pretrain_frames=snapshot_frames)
+    seed_ids = [cfg.seed + int(s) for s in seeds]
+    task_names = [tasks[i % len(tasks)] for i in range(len(seeds))]
+
+    def result_rows(returns, frame):
+        r = np.asarray(returns)
+        return [dict(fixed, task=task_names[i], seed=seed_ids[i], frame=frame,
+                     episode_reward=float(r[i])) for i in range(len(r))]
+
+    out = directory / f"finetune_{snapshot_frames}"
+    checkpoint.write_config(out, cfg)
+    ckpt_dir = directory / "checkpoints" / f"finetune_{snapshot_frames}"
+    n_blocks = cfg.finetune_frames // cfg.eval_every_frames
+    block_fn = jax.jit(jax.vmap(pipe.finetune_block, in_axes=(0, None)), donate_argnums=0)
+    start, results, metric_rows = 0, [], []
+    restored = checkpoint.load_checkpoint(ckpt_dir, ls) if cfg.checkpoint_every_chunks else None
+    if restored is not None:
+        ls, prog = restored
+        start, results, metric_rows = prog["next_block"], prog["results"], prog["metrics"]
+    else:
+        eval0 = jax.jit(jax.vmap(pipe.evaluate))(ls, jax.vmap(jax.random.fold_in, (0, None))(keys, 99))
+        results = result_rows(eval0, 0)  # URLB evaluates at step 0 too
+    bar = tqdm(total=cfg.finetune_frames, initial=start * cfg.eval_every_frames,
+               desc=f"finetune {cfg.domain}/{method_name}@{snapshot_frames}", unit="frame",
+               disable=not progress)
+    t0 = time.perf_counter()
+    for b in range(start, n_blocks):
+        ls, metrics, returns = block_fn(ls, jnp.int32(b))
+        frame = (b + 1) * cfg.eval_every_frames
+        results += result_rows(returns, frame)
+        metric_rows += [dict(r, task=task_names[i]) for i, r in
+                        enumerate(_metric_rows(metrics, seed_ids, frame=frame))]
+        _write_rows(out / "results.csv", results)
+        _write_rows(out / "metrics.csv", metric_rows)
+        if cfg.checkpoint_every_chunks and (b + 1) % cfg.checkpoint_every_chunks == 0:
+            checkpoint.save_checkpoint(ckpt_dir, ls, {"next_block": b + 1, "results": results,
+                                                      "metrics": metric_rows})
+        bar.update(cfg.eval_every_frames)
+        bar.set_postfix(fps=f"{(b + 1 - start) * cfg.eval_every_frames * len(seeds) / (time.perf_counter() - t0):.0f}",
+                        eval=f"{float(np.mean(returns)):.1f}")
+        if stop_after_blocks is not None and b + 1 - start >= stop_after_blocks:
+            break
+    bar.close()
+    _write_rows(out / "results.csv", results)
+    return results
+
+
+def run_pipeline(cfg: PipelineConfig, out_root: str, progress: bool = True) -> list[dict]:
+    """Pre-train, then fine-tune every requested snapshot on every task. method 'none' runs only the
+    from-scratch baseline."""
+    if cfg.method == "none":
+        return run_finetune(cfg, out_root, 0, progress=progress)
+    snapshots = run_pretrain(cfg, out_root, progress=progress)
+    rows = []
+    for frames in cfg.snapshots_to_finetune:
+        rows += run_finetune(cfg, out_root, frames, snapshots.get(frames), progress=progress)
+    return rows
