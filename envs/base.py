@@ -216,7 +216,7 @@ class Env:
             data=data,
             obs=obs,
             reward=jnp.where(ok, reward, 0.0),
-            discount=jnp.where(diverged | (state.discount == 0), 0.0, 1.0),
+            discount=jnp.where(diverged | (state.discount == 0), 0.0, 1.0).astype(jnp.float32),
             step=step,
             done=state.done | ~ok | (step >= self.episode_frames),
         )

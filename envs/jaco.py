@@ -42,11 +42,14 @@ PHYSICS_TIMESTEP = 0.002
 N_SUBSTEPS = 20
 EPISODE_FRAMES = 250  # dm_control >= Oct 2024 resets the time after the prop settles (SPEC §0.3)
 OBS_DIM = 55
+# Convex hulls of the robot meshes limited to 32 vertices for MJX (MJX's SAT cost grows with the hull size;
+# with dm_control's 130-230-vertex hulls XLA:CPU needs > 7 min to compile a control step). docs/ENVIRONMENTS_JACO.md.
+MAXHULLVERT = 32
 BANK_PATH = os.path.join(os.path.dirname(__file__), "assets", "jaco_init_bank.npz")
 
 # Names in the compiled composer model (attachment prefixes included).
 ARM_JOINTS = tuple(f"jaco_arm/joint_{i}" for i in range(1, 7))
-FINGER_JOINTS = tuple(f"jaco_arm/jaco_hand/joint_finger_{i}" for i in range(1, 4))
+FINGER_JOINTS = tuple(f"jaco_arm/jaco_hand/finger_{i}" for i in range(1, 4))
 PINCH_SITE = "jaco_arm/jaco_hand/pinchsite"
 DUPLO_BODY = "duplo2x4/"
 DUPLO_SENSORS = ("angular_velocity", "linear_velocity", "orientation", "position")  # composer's obs order
@@ -150,6 +153,7 @@ def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic
        hulls; with them XLA:CPU takes > 6 min to compile one control step). The robot keeps its contacts with
        the floor and the Duplo; the Duplo keeps its contacts with the floor (base box and stud cylinders).
     4. cone: "elliptic" (dm_control's; works in MJX-JAX because the model keeps contacts) or "pyramidal".
+    The mesh hulls are limited separately, at compile time: `load_dm_control_model(maxhullvert=MAXHULLVERT)`.
     """
     m = copy.deepcopy(mj_model)
     for g in _ring_geoms(m):
@@ -276,15 +280,26 @@ def load_bank(path: str = BANK_PATH) -> dict[str, np.ndarray]:
     return bank
 
 
-def load_dm_control_model() -> mujoco.MjModel:
-    """dm_control's compiled MjModel of the task (identical for the 4 tasks: only the reset differs)."""
+def load_dm_control_model(maxhullvert: int | None = None) -> mujoco.MjModel:
+    """dm_control's compiled MjModel of the task (identical for the 4 tasks: only the reset differs).
+
+    maxhullvert: if set, the MJCF is recompiled (MjSpec) with every mesh's convex hull limited to this many
+    vertices (dm_control's hulls have 35-230); everything else compiles identically.
+    """
     env = make_dm_control_env(TASKS[0], seed=0)
     env.reset()
-    return env.physics.model.ptr
+    if maxhullvert is None:
+        return env.physics.model.ptr
+    root = env.task.root_entity.mjcf_model
+    spec = mujoco.MjSpec.from_string(root.to_xml_string(), assets=root.get_assets())
+    for mesh in spec.meshes:
+        mesh.maxhullvert = maxhullvert
+    return spec.compile()
 
 
 def build(settings: str = physics_settings.DEFAULT) -> tuple[DomainSpec, mjx.Model]:
-    mj_model = physics_settings.apply(mjx_model_from_dm_control(load_dm_control_model()), "jaco", settings)
+    mj_model = load_dm_control_model(maxhullvert=MAXHULLVERT)
+    mj_model = physics_settings.apply(mjx_model_from_dm_control(mj_model), "jaco", settings)
     observe, reward = make_observe_and_reward(mj_model)
     bank = load_bank()
     bank_qpos = jnp.asarray(bank["qpos"], jnp.float32)  # [4, N, nq]

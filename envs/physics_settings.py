@@ -2,7 +2,7 @@
 
 MJX with dm_control's Newton 100/50 iterations is latency-bound on a GPU (../shared/MJX.md). "fast" lowers the
 solver iterations, per domain, to the cheapest values whose parity error against dm_control stayed small in
-scripts/parity_envs.py (docs/ENVIRONMENTS.md has the table and the definition of "small"); quadruped under
+`scripts/benchmark_envs.py --parity` (docs/ENVIRONMENTS.md has the table and the definition of "small"); quadruped under
 "fast" also prunes its contacts to toes + torso vs floor (envs/quadruped.py). eulerdamp stays on: it only
 matters with joint damping (walker, quadruped have some) and turning it off cost parity for no measurable speed
 on CPU.

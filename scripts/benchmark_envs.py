@@ -91,7 +91,7 @@ def speed(domains, settings_list, batch_sizes, steps, repeats):
     return lines
 
 
-def parity(domains, seeds, steps, candidates=None):
+def parity(domains, seeds, steps, only=None):
     from envs import dmc_reference
 
     lines = ["| domain | options | obs err 1 step (mean/max) | 5 steps | "
@@ -108,7 +108,9 @@ def parity(domains, seeds, steps, candidates=None):
         ref_obs = np.stack([r[2] for r in refs])  # [B, T+1, D]
         ref_rew = np.stack([r[3] for r in refs])  # [B, T]
         task_ids = np.repeat(np.arange(len(tasks)), seeds).astype(np.int32)
-        for name, opts in (candidates or CANDIDATES)[domain].items():
+        for name, opts in CANDIDATES[domain].items():
+            if only and not any(o in name for o in only):
+                continue
             spec, mjx_model = module.build_from_options(opts, name)
             env = Env(spec, tasks[0], mjx_model)
 
@@ -146,13 +148,14 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--parity", action="store_true")
     p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--only", nargs="+", default=None, help="parity: candidates whose name contains one of these")
     p.add_argument("--out", default=None, help="also write the markdown table to this file")
     args = p.parse_args()
     device = jax.devices()[0]
     header = [f"<!-- {datetime.date.today()} {device.platform} {device.device_kind}: "
               f"python scripts/benchmark_envs.py {' '.join(os.sys.argv[1:])} -->"]
     if args.parity:
-        lines = parity(args.domains or ["walker", "quadruped"], args.seeds, args.steps or 20)
+        lines = parity(args.domains or ["walker", "quadruped"], args.seeds, args.steps or 20, args.only)
     else:
         domains = args.domains or (["walker", "quadruped"] + (["jaco"] if _env_available("jaco_reach_top_left")
                                                               else []))

@@ -19,7 +19,7 @@ from envs import jaco  # noqa: E402
 
 
 def make_bank(per_task: int, seed: int = 0) -> dict[str, np.ndarray]:
-    import dm_control
+    from importlib.metadata import version
     qpos, qvel, act = [], [], []
     for k, task in enumerate(jaco.TASKS):
         env = jaco.make_dm_control_env(task, seed=seed + k)
@@ -40,7 +40,7 @@ def make_bank(per_task: int, seed: int = 0) -> dict[str, np.ndarray]:
         act=np.asarray(act, np.float32).reshape(len(jaco.TASKS), per_task, -1),  # [4, N, 0]
         tasks=np.asarray(jaco.TASKS),
         seed=np.asarray(seed),
-        dm_control_version=np.asarray(dm_control.__version__),
+        dm_control_version=np.asarray(version("dm_control")),
     )
 
 

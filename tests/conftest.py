@@ -3,6 +3,9 @@ import os
 # XLA:CPU's fusion emitters blow up on deep kinematic chains (jaco, depth 12): ../shared/MJX.md §3.2.
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Compiled executables are cached on disk, so a test's subprocess (or a second CI step) reuses them.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "urlb_jax_xla"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

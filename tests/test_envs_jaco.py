@@ -120,7 +120,6 @@ def test_bank_matches_reset_distribution():
     pinch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, jaco.PINCH_SITE)
     duplo = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, jaco.DUPLO_BODY)
     lo, hi = np.asarray(jaco.TCP_BOX[0]), np.asarray(jaco.TCP_BOX[1])
-    offset = np.array([0.0, 0.0, 0.0])  # the TCP box is in world coordinates
     assert bank["qpos"].shape[:2] == bank["qvel"].shape[:2] and bank["qpos"].shape[0] == 4
     for k, task in enumerate(jaco.TASKS):
         tcp, target, yaw = [], [], []
@@ -134,7 +133,7 @@ def test_bank_matches_reset_distribution():
             # Pinch site pointing down (DOWN_QUATERNION): its z axis is -world z.
             np.testing.assert_allclose(d.site_xmat[pinch].reshape(3, 3)[:, 2], [0, 0, -1], atol=1e-2)
         tcp, target, yaw = map(np.asarray, (tcp, target, yaw))
-        assert np.all(tcp >= lo + offset - 1e-3) and np.all(tcp <= hi + offset + 1e-3), task
+        assert np.all(tcp >= lo - 1e-3) and np.all(tcp <= hi + 1e-3), task
         assert np.ptp(tcp[:, 2]) > 0.1 and np.ptp(tcp[:, 0]) > 0.1  # spread over the box
         np.testing.assert_allclose(target[:, :2], np.broadcast_to(jaco.TARGETS[task][:2], target[:, :2].shape),
                                    atol=2e-3)

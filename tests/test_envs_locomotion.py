@@ -21,27 +21,6 @@ STEPS = 20
 ATOL_1, ATOL_5, ATOL_20, REWARD_ATOL = 1e-4, 0.05, 3.0, 0.02
 
 
-@pytest.fixture(scope="module", params=["dmc", "fast"])
-def fns(request):
-    """Per (domain, settings): jitted reset_from and a 20-step rollout, vmapped over (task, seed) episodes."""
-    out = {}
-    for domain in ("walker", "quadruped"):
-        env = envs.make(envs.registry.PRIMAL_TASKS[domain], settings=request.param)
-
-        def reset_from(qpos, qvel, act, task_id, env=env):
-            state = env.reset_from(qpos, qvel, act, task_id=task_id)
-            return state.obs, env._reward(state.data, state.task_id)
-
-        def rollout(qpos, qvel, act, task_id, actions, env=env):
-            def body(state, a):
-                state = env.step(state, a)
-                return state, (state.obs, state.reward)
-            return jax.lax.scan(body, env.reset_from(qpos, qvel, act, task_id=task_id), actions)[1]
-
-        out[domain] = env, jax.jit(jax.vmap(reset_from)), jax.jit(jax.vmap(rollout))
-    return request.param, out
-
-
 @pytest.fixture(scope="module")
 def references():
     """dm_control rollouts of every task x seed under the same random actions."""
@@ -53,31 +32,50 @@ def references():
     return refs
 
 
-def _batch(task, refs, env):
-    actions, rolls = refs[task]
-    qpos, qvel, act = (np.stack([r[0][j] for r in rolls]).astype(np.float32) for j in range(3))
-    task_id = np.full(len(rolls), env.tasks.index(task.split("_", 1)[1]), np.int32)
-    return (qpos, qvel, act, task_id), actions, rolls
+@pytest.fixture(scope="module", params=["dmc", "fast"])
+def results(request, references):
+    """Per settings and domain: one jitted call over every (task, seed) episode of that domain:
+    reset_from's obs and reward, then 20 steps' obs and rewards. Returns {task: (ours, dm_control)}."""
+    out = {"settings": request.param, "env": {}}
+    for domain in ("walker", "quadruped"):
+        env = envs.make(envs.registry.PRIMAL_TASKS[domain], settings=request.param)
+        out["env"][domain] = env
+
+        def episode(qpos, qvel, act, task_id, actions, env=env):
+            state = env.reset_from(qpos, qvel, act, task_id=task_id)
+
+            def body(state, a):
+                state = env.step(state, a)
+                return state, (state.obs, state.reward)
+
+            _, (obs, reward) = jax.lax.scan(body, state, actions)
+            return state.obs, env._reward(state.data, state.task_id), obs, reward
+
+        tasks = [t for t in TASKS if t.startswith(domain)]
+        rolls = [r for t in tasks for r in references[t][1]]
+        qpos, qvel, act = (np.stack([r[0][j] for r in rolls]).astype(np.float32) for j in range(3))
+        task_id = np.repeat([env.tasks.index(t.split("_", 1)[1]) for t in tasks], len(SEEDS)).astype(np.int32)
+        actions = np.concatenate([references[t][0] for t in tasks])
+        ours = jax.device_get(jax.jit(jax.vmap(episode))(qpos, qvel, act, task_id, actions))
+        for i, t in enumerate(tasks):
+            sl = slice(i * len(SEEDS), (i + 1) * len(SEEDS))
+            out[t] = tuple(np.asarray(x[sl]) for x in ours), references[t][1]
+    return out
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_reset_from_matches_dm_control(task, fns, references):
-    _, f = fns
-    env, reset_from, _ = f[task.split("_")[0]]
-    args, _, rolls = _batch(task, references, env)
-    obs, reward = reset_from(*args)
-    np.testing.assert_allclose(obs, np.stack([r[2][0] for r in rolls]), atol=1e-5, rtol=1e-5)
-    np.testing.assert_allclose(reward, [r[1] for r in rolls], atol=1e-5)
+def test_reset_from_matches_dm_control(task, results):
+    (obs0, reward0, _, _), rolls = results[task]
+    np.testing.assert_allclose(obs0, np.stack([r[2][0] for r in rolls]), atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(reward0, [r[1] for r in rolls], atol=1e-5)
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_trajectory_close_to_dm_control(task, fns, references):
-    settings, f = fns
-    env, _, rollout = f[task.split("_")[0]]
-    args, actions, rolls = _batch(task, references, env)
-    obs, reward = rollout(*args, actions)
-    err = np.abs(np.asarray(obs) - np.stack([r[2][1:] for r in rolls])).max(-1)  # [seed, step]
-    rerr = np.abs(np.asarray(reward) - np.stack([r[3] for r in rolls])).max()
+def test_trajectory_close_to_dm_control(task, results):
+    settings = results["settings"]
+    (_, _, obs, reward), rolls = results[task]
+    err = np.abs(obs - np.stack([r[2][1:] for r in rolls])).max(-1)  # [seed, step]
+    rerr = np.abs(reward - np.stack([r[3] for r in rolls])).max()
     print(f"{task} {settings}: obs err 1/5/20 steps {err[:, 0].max():.2g} {err[:, 4].max():.2g} "
           f"{err[:, -1].max():.2g}, reward err {rerr:.2g}")
     assert np.all(np.isfinite(obs))
@@ -97,8 +95,8 @@ def _dmc_resets(task, n):
     return np.stack([ref.reset()[0] for _ in range(n)])
 
 
-def test_walker_reset_distribution(fns):
-    env = fns[1]["walker"][0]
+def test_walker_reset_distribution():
+    env = envs.make("walker_stand")
     qpos = np.asarray(jax.jit(jax.vmap(lambda k: env.reset(k).data.qpos))(jax.random.split(jax.random.key(0), 2000)))
     ref = _dmc_resets("walker_stand", 300)
     np.testing.assert_array_equal(qpos[:, :2], 0.0)  # rootz, rootx are not randomised
@@ -112,8 +110,8 @@ def test_walker_reset_distribution(fns):
     np.testing.assert_allclose(qpos[:, 2:].std(0), (hi[2:] - lo[2:]) / np.sqrt(12), rtol=0.05)
 
 
-def test_quadruped_reset_distribution(fns):
-    env = fns[1]["quadruped"][0]
+def test_quadruped_reset_distribution():
+    env = envs.make("quadruped_walk")
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 2000))
     qpos, obs = np.asarray(states.data.qpos), np.asarray(states.obs)
     ref = _dmc_resets("quadruped_walk", 300)

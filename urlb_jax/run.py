@@ -7,8 +7,10 @@ columns RESULT_COLUMNS.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import time
+from types import SimpleNamespace
 from pathlib import Path
 
 import jax
@@ -45,17 +47,32 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
         checkpoint.write_text_atomic(path, _csv_text(rows, columns))
 
 
+@functools.lru_cache(maxsize=8)
+def compiled(cfg: PipelineConfig) -> SimpleNamespace:
+    """The Pipeline and its jitted, vmapped entry points for a config, built once per process (so
+    repeated runs of one config, e.g. a resume or the tests, reuse the compiled functions)."""
+    pipe = Pipeline(cfg)
+    return SimpleNamespace(
+        pipe=pipe,
+        init_pretrain=jax.jit(jax.vmap(pipe.init_pretrain)),
+        pretrain_chunk=jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=0),
+        init_finetune=jax.jit(jax.vmap(pipe.init_finetune)),
+        init_scratch=jax.jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k))),
+        finetune_block=jax.jit(jax.vmap(pipe.finetune_block, in_axes=(0, None)), donate_argnums=0),
+        evaluate=jax.jit(jax.vmap(pipe.evaluate)),
+    )
+
+
 def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
                  stop_after_chunks: int | None = None) -> dict[int, Snapshot]:
     """Reward-free pre-training of cfg.num_seeds seeds at once; returns {frames: Snapshot} and writes
     snapshots to disk. Resumes from the last checkpoint if one exists (and checkpointing is on).
     `stop_after_chunks` ends the process early (as a kill would), for resume tests."""
-    pipe = Pipeline(cfg)
+    fns = compiled(cfg)
     directory = checkpoint.run_dir(out_root, cfg)
     checkpoint.write_config(directory, cfg)
     seeds = [cfg.seed + i for i in range(cfg.num_seeds)]
-    init = jax.jit(jax.vmap(pipe.init_pretrain))
-    chunk_fn = jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=0)
+    init, chunk_fn = fns.init_pretrain, fns.pretrain_chunk
     n_chunks = cfg.pretrain_frames // cfg.pretrain_chunk_frames
 
     ls = init(seed_keys(cfg))
@@ -97,7 +114,8 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     """Fine-tunes every (seed, task) pair at once from the snapshot at `snapshot_frames` (0: from
     scratch, the random-init baseline). The snapshot comes from memory or, if None, from disk.
     Returns and writes the result rows (RESULT_COLUMNS)."""
-    pipe = Pipeline(cfg)
+    fns = compiled(cfg)
+    pipe = fns.pipe
     directory = checkpoint.run_dir(out_root, cfg)
     tasks = cfg.tasks
     seeds = np.repeat(np.arange(cfg.num_seeds), len(tasks))  # learner i = (seed, task) pair
@@ -111,11 +129,9 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
         snapshot = checkpoint.load_snapshot(directory, snapshot_frames, like, cfg)
     if snapshot_frames:
         per_learner = jax.tree.map(lambda x: jnp.asarray(x)[seeds], snapshot)
-        init = jax.jit(jax.vmap(pipe.init_finetune))
-        ls = init(per_learner, task_ids, keys)
+        ls = fns.init_finetune(per_learner, task_ids, keys)
     else:
-        init = jax.jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k)))
-        ls = init(task_ids, keys)
+        ls = fns.init_scratch(task_ids, keys)
     method_name = "random_init" if not snapshot_frames else cfg.method
     fixed = dict(obs_type=cfg.obs_type, domain=cfg.domain, method=method_name,
                  pretrain_frames=snapshot_frames)
@@ -131,14 +147,14 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     checkpoint.write_config(out, cfg)
     ckpt_dir = directory / "checkpoints" / f"finetune_{snapshot_frames}"
     n_blocks = cfg.finetune_frames // cfg.eval_every_frames
-    block_fn = jax.jit(jax.vmap(pipe.finetune_block, in_axes=(0, None)), donate_argnums=0)
+    block_fn = fns.finetune_block
     start, results, metric_rows = 0, [], []
     restored = checkpoint.load_checkpoint(ckpt_dir, ls) if cfg.checkpoint_every_chunks else None
     if restored is not None:
         ls, prog = restored
         start, results, metric_rows = prog["next_block"], prog["results"], prog["metrics"]
     else:
-        eval0 = jax.jit(jax.vmap(pipe.evaluate))(ls, jax.vmap(jax.random.fold_in, (0, None))(keys, 99))
+        eval0 = fns.evaluate(ls, jax.vmap(jax.random.fold_in, (0, None))(keys, 99))
         results = result_rows(eval0, 0)  # URLB evaluates at step 0 too
     bar = tqdm(total=cfg.finetune_frames, initial=start * cfg.eval_every_frames,
                desc=f"finetune {cfg.domain}/{method_name}@{snapshot_frames}", unit="frame",

@@ -1,0 +1,154 @@
+"""The compiled pre-train -> fine-tune pipeline, end to end on CPU at the smoke preset.
+
+One smoke run (module fixture) is shared; the other tests reuse its compiled functions (run.compiled
+caches them per config), so the suite compiles the pipeline only a few times.
+"""
+import csv
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from urlb_jax import checkpoint, config, run
+from urlb_jax.pipeline import Pipeline, Snapshot, seed_keys
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _leaves_equal(a, b, exact=True):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb):
+        x, y = np.asarray(x), np.asarray(y)
+        if exact:
+            np.testing.assert_array_equal(x, y)
+        else:
+            np.testing.assert_allclose(x, y, rtol=2e-4, atol=2e-5)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    cfg = config.smoke(checkpoint_every_chunks=1)
+    root = tmp_path_factory.mktemp("runs")
+    rows = run.run_pipeline(cfg, str(root), progress=False)
+    return cfg, root, rows
+
+
+def _snapshot_like(cfg):
+    pipe = run.compiled(cfg).pipe
+    return jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
+                          seed_keys(cfg))
+
+
+def test_smoke_pipeline_writes_snapshots_and_results(smoke):
+    cfg, root, rows = smoke
+    d = checkpoint.run_dir(root, cfg)
+    assert checkpoint.available_snapshots(d) == [2000, 4000]
+    assert checkpoint.read_config(d) == cfg
+    results = _read_csv(d / "finetune_4000" / "results.csv")
+    assert set(results[0]) == set(run.RESULT_COLUMNS)
+    frames = sorted({int(r["frame"]) for r in results})
+    assert frames == [0, 2000, 4000]  # eval at step 0 and every eval_every_frames
+    assert len(results) == len(frames) * cfg.num_seeds * len(cfg.tasks)
+    assert all(np.isfinite(float(r["episode_reward"])) for r in results)
+    assert {r["method"] for r in results} == {"icm"} and {r["pretrain_frames"] for r in results} == {"4000"}
+    metrics = _read_csv(d / "pretrain_metrics.csv")
+    assert len(metrics) == 2 * cfg.num_seeds
+    # the second chunk trains: intrinsic reward and losses are logged and finite
+    assert all(np.isfinite(float(m["intr_reward"])) and float(m["num_updates"]) > 0
+               for m in metrics if int(m["frame"]) == 4000)
+
+
+def test_finetune_from_saved_snapshot_in_new_process(smoke):
+    cfg, root, rows = smoke
+    d = checkpoint.run_dir(root, cfg)
+    before = _read_csv(d / "finetune_4000" / "results.csv")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "finetune.py"), "--preset", "smoke", "--snapshot", "4000",
+         "--out", str(root), "--no-progress", "--checkpoint-every-chunks", "0"],
+        capture_output=True, text=True, env=env, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    after = _read_csv(d / "finetune_4000" / "results.csv")
+    # same snapshot, same keys: the new process reproduces the in-process fine-tune
+    got = [float(r["episode_reward"]) for r in after]
+    want = [float(r["episode_reward"]) for r in before]
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
+
+
+def test_missing_or_mismatched_snapshot_is_a_clear_error(smoke):
+    cfg, root, _ = smoke
+    d = checkpoint.run_dir(root, cfg)
+    with pytest.raises(FileNotFoundError, match="available: \\[2000, 4000\\]"):
+        checkpoint.load_snapshot(d, 3000, _snapshot_like(cfg), cfg)
+    other = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, hidden_dim=64))
+    with pytest.raises(ValueError, match="hidden_dim"):
+        checkpoint.load_snapshot(d, 4000, _snapshot_like(cfg), other)
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        checkpoint.load_snapshot(root / "nowhere", 4000, _snapshot_like(cfg), cfg)
+
+
+def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
+    cfg, root, _ = smoke
+    like = _snapshot_like(cfg)
+    run.run_pretrain(cfg, str(tmp_path), progress=False, stop_after_chunks=1)  # "killed" after chunk 1
+    d = checkpoint.run_dir(tmp_path, cfg)
+    assert checkpoint.available_snapshots(d) == [2000]
+    run.run_pretrain(cfg, str(tmp_path), progress=False)  # resumes from the checkpoint
+    resumed = checkpoint.load_snapshot(d, 4000, like, cfg)
+    reference = checkpoint.load_snapshot(checkpoint.run_dir(root, cfg), 4000, like, cfg)
+    _leaves_equal(resumed, reference)
+
+    rows_a = run.run_finetune(cfg, str(tmp_path), 4000, progress=False, stop_after_blocks=1)
+    assert max(r["frame"] for r in rows_a) == 2000
+    rows_b = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
+    ref = _read_csv(checkpoint.run_dir(root, cfg) / "finetune_4000" / "results.csv")
+    np.testing.assert_allclose([r["episode_reward"] for r in rows_b],
+                               [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
+
+
+def test_seed_in_batch_equals_seed_alone(smoke, tmp_path):
+    cfg, root, _ = smoke
+    alone = dataclasses.replace(cfg, num_seeds=1, seed=cfg.seed + 1, checkpoint_every_chunks=0)
+    run.run_pretrain(alone, str(tmp_path), progress=False, stop_after_chunks=1)
+    like_alone = _snapshot_like(alone)
+    got = checkpoint.load_snapshot(checkpoint.run_dir(tmp_path, alone), 2000, like_alone, alone)
+    batched = checkpoint.load_snapshot(checkpoint.run_dir(root, cfg), 2000, _snapshot_like(cfg), cfg)
+    second = jax.tree.map(lambda x: np.asarray(x)[1:2], batched)
+    _leaves_equal(got, second, exact=False)
+
+
+@pytest.mark.parametrize("method", ["icm", "aps", "diayn", "none"])
+def test_chunks_keep_the_learner_state_type(method):
+    """A chunk returns a state of exactly the input's avals, so the next chunk never recompiles."""
+    hp = () if method == "none" else (("hidden_dim", 32),)
+    cfg = config.smoke(num_seeds=1, method=method, method_hparams=hp)
+    pipe = Pipeline(cfg)
+    ls = jax.eval_shape(jax.vmap(pipe.init_pretrain), seed_keys(cfg))
+    out = jax.eval_shape(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), ls, jnp.int32(0))[0]
+    ft = jax.eval_shape(jax.vmap(pipe.init_finetune), Snapshot(ls.agent, ls.method),
+                        jnp.zeros((1,), jnp.int32), seed_keys(cfg))
+    ft_out = jax.eval_shape(jax.vmap(pipe.finetune_block, in_axes=(0, None)), ft, jnp.int32(0))[0]
+    aval = lambda t: [(x.shape, x.dtype, x.weak_type) for x in jax.tree.leaves(t)]  # noqa: E731
+    assert aval(ls) == aval(out)
+    assert aval(ft) == aval(ft_out)
+
+
+def test_bad_config_names_the_valid_choices():
+    with pytest.raises(ValueError, match="valid: walker, quadruped, jaco"):
+        config.smoke(domain="cheetah").validate(1000)
+    with pytest.raises(ValueError, match="valid methods: .*icm"):
+        Pipeline(config.smoke(method="curiosity"))
+    with pytest.raises(ValueError, match="update_every_steps"):
+        config.smoke(num_envs=3).validate(1000)
