@@ -77,7 +77,7 @@ def test_nan_action_ends_only_that_episode(env, batched):
 
 
 def test_time_limit_and_auto_reset(env, batched):
-    reset, step = batched
+    reset, _ = batched
     auto = jax.jit(jax.vmap(lambda s, a: auto_reset_step(env, s, a)))
     state = reset(jax.random.split(jax.random.key(5), B))
     a = jnp.zeros((B, 6))

@@ -55,9 +55,8 @@ def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
     tmp = path.parent / f".tmp-{path.name}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    host_tree = jax.tree.map(np.asarray, tree)
     with ocp.StandardCheckpointer() as ckptr:
-        ckptr.save(tmp / "tree", host_tree)
+        ckptr.save(tmp / "tree", _flat_payload(tree))
     if extra_json is not None:
         (tmp / "progress.json").write_text(json.dumps(extra_json))
     if path.exists():  # replace an older version only once the new one is complete
@@ -71,12 +70,27 @@ def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
         os.replace(tmp, path)
 
 
+def _flat_payload(tree: Any) -> dict:
+    """Leaves by flat index, zero-size leaves left out (orbax cannot store them; e.g. skill_dim 0)."""
+    leaves = jax.tree.leaves(tree)
+    payload = {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves) if np.size(x) > 0}
+    payload["num_leaves"] = np.asarray(len(leaves))
+    return payload
+
+
 def _restore_tree(path: Path, like: Any) -> Any:
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype)
-                            if not hasattr(x, "sharding") else jax.ShapeDtypeStruct(x.shape, x.dtype),
-                            like)
+    """Restores into the structure of `like` (arrays or ShapeDtypeStructs)."""
+    leaves, treedef = jax.tree.flatten(like)
+    spec = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)  # noqa: E731
+    abstract = {f"leaf_{i:05d}": spec(x) for i, x in enumerate(leaves) if np.prod(np.shape(x)) > 0}
+    abstract["num_leaves"] = jax.ShapeDtypeStruct((), np.asarray(0).dtype)
     with ocp.StandardCheckpointer() as ckptr:
-        return ckptr.restore(Path(path).absolute() / "tree", abstract)
+        payload = ckptr.restore(Path(path).absolute() / "tree", abstract)
+    if int(payload["num_leaves"]) != len(leaves):
+        raise ValueError(f"{path} holds {int(payload['num_leaves'])} arrays, this config's state has "
+                         f"{len(leaves)}: it was written by a different method or network")
+    out = [payload.get(f"leaf_{i:05d}", np.zeros(np.shape(x), x.dtype)) for i, x in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, out)
 
 
 def save_snapshot(directory: Path, frames: int, snapshot: Any, cfg: PipelineConfig) -> Path:

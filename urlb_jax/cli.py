@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import importlib
 import dataclasses
 import sys
 
@@ -33,10 +34,15 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
     pre.add_argument("--out", default="runs")
     pre.add_argument("--hparam", action="append", default=[])
     pre.add_argument("--no-progress", action="store_true")
+    pre.add_argument("--import", dest="imports", action="append", default=[],
+                     help="import this module first (e.g. one that registers a new method)")
     known, rest = pre.parse_known_args(argv)
+    for module in known.imports:
+        importlib.import_module(module)
     default = PRESETS[known.preset](**preset_overrides)
     cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
-                   + "\n\nAlso: --preset {paper,smoke} (defaults), --out DIR, --hparam key=value, --no-progress.")
+                   + "\n\nAlso: --preset {paper,smoke} (defaults), --out DIR, --hparam key=value, --import MODULE,"
+                   " --no-progress.")
     if known.hparam:
         hp = dict(cfg.method_hparams)
         hp.update(_parse_hparam(h) for h in known.hparam)

@@ -142,7 +142,6 @@ def smoke(**overrides) -> PipelineConfig:
         eval_every_frames=2_000, num_eval_episodes=2, finetune_tasks=("stand",),
         finetune_snapshots=(4_000,),
         ddpg=DDPGConfig(hidden_dim=32, batch_size=32, num_seed_frames=1_000),
-        method_hparams=(("hidden_dim", 32),),
     )
     base.update(overrides)
     return PipelineConfig(**base)

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from urlb_jax import checkpoint
+from urlb_jax import checkpoint, distributed
 from urlb_jax.config import PipelineConfig
 from urlb_jax.pipeline import Pipeline, Snapshot, finetune_key, seed_keys
 
@@ -75,13 +75,15 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
     init, chunk_fn = fns.init_pretrain, fns.pretrain_chunk
     n_chunks = cfg.pretrain_frames // cfg.pretrain_chunk_frames
 
-    ls = init(seed_keys(cfg))
+    layout = distributed.Layout.create(cfg.num_seeds)  # distributed: seeds over all devices
+    ls = init(layout.place(seed_keys(cfg)))
     start, rows = 0, []
-    ckpt_dir = directory / "checkpoints" / "pretrain"
+    ckpt_dir = layout.file(directory / "checkpoints" / "pretrain")  # distributed: per process
     if cfg.checkpoint_every_chunks:
-        restored = checkpoint.load_checkpoint(ckpt_dir, ls)
+        restored = checkpoint.load_checkpoint(ckpt_dir, layout.local_like(ls))
         if restored is not None:
             ls, prog = restored
+            ls = layout.from_local(ls)  # distributed
             start, rows = prog["next_chunk"], prog["rows"]
     snapshots = {}
     bar = tqdm(total=cfg.pretrain_frames, initial=start * cfg.pretrain_chunk_frames,
@@ -89,22 +91,23 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
     t0 = time.perf_counter()
     for c in range(start, n_chunks):
         ls, metrics = chunk_fn(ls, jnp.int32(c))
-        jax.block_until_ready(metrics)
+        metrics = layout.host(metrics)  # distributed: [num_seeds] numpy on every process
         frames = (c + 1) * cfg.pretrain_chunk_frames
-        rows += _metric_rows(metrics, seeds, frame=frames)
+        rows += layout.local_rows(_metric_rows(metrics, seeds, frame=frames))
         if frames in cfg.snapshots:
             snap = jax.tree.map(jnp.copy, Snapshot(ls.agent, ls.method))  # ls is donated next
             snapshots[frames] = snap
-            checkpoint.save_snapshot(directory, frames, snap, cfg)
-        _write_rows(directory / "pretrain_metrics.csv", rows)
+            distributed.save_snapshot(layout, directory, frames, snap, cfg)
+        _write_rows(layout.file(directory / "pretrain_metrics.csv"), rows)
         if cfg.checkpoint_every_chunks and (c + 1) % cfg.checkpoint_every_chunks == 0:
-            checkpoint.save_checkpoint(ckpt_dir, ls, {"next_chunk": c + 1, "rows": rows})
+            checkpoint.save_checkpoint(ckpt_dir, layout.local(ls), {"next_chunk": c + 1, "rows": rows})
         bar.update(cfg.pretrain_chunk_frames)
         bar.set_postfix(fps=f"{(c + 1 - start) * cfg.pretrain_chunk_frames * cfg.num_seeds / (time.perf_counter() - t0):.0f}",
                         intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
         if stop_after_chunks is not None and c + 1 - start >= stop_after_chunks:
             break
     bar.close()
+    distributed.finish(layout, directory)  # distributed: process 0 merges per-process tables
     return snapshots
 
 
@@ -122,13 +125,15 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     task_ids = jnp.asarray(np.tile(pipe.task_ids, cfg.num_seeds), jnp.int32)
     keys = jax.vmap(finetune_key, in_axes=(0, 0, None))(
         seed_keys(cfg)[seeds], task_ids, snapshot_frames)
+    layout = distributed.Layout.create(len(seeds))  # distributed: seed x task pairs over devices
+    task_ids, keys = layout.place((task_ids, keys))
 
     if snapshot_frames and snapshot is None:
         like = jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
                               seed_keys(cfg))
         snapshot = checkpoint.load_snapshot(directory, snapshot_frames, like, cfg)
     if snapshot_frames:
-        per_learner = jax.tree.map(lambda x: jnp.asarray(x)[seeds], snapshot)
+        per_learner = layout.gather(snapshot, seeds)  # distributed
         ls = fns.init_finetune(per_learner, task_ids, keys)
     else:
         ls = fns.init_scratch(task_ids, keys)
@@ -139,19 +144,21 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     task_names = [tasks[i % len(tasks)] for i in range(len(seeds))]
 
     def result_rows(returns, frame):
-        r = np.asarray(returns)
-        return [dict(fixed, task=task_names[i], seed=seed_ids[i], frame=frame,
-                     episode_reward=float(r[i])) for i in range(len(r))]
+        r = layout.host(returns)  # distributed: gathered, unpadded; this process's rows only
+        return layout.local_rows([dict(fixed, task=task_names[i], seed=seed_ids[i], frame=frame,
+                                       episode_reward=float(r[i])) for i in range(len(r))])
 
     out = directory / f"finetune_{snapshot_frames}"
     checkpoint.write_config(out, cfg)
-    ckpt_dir = directory / "checkpoints" / f"finetune_{snapshot_frames}"
+    ckpt_dir = layout.file(directory / "checkpoints" / f"finetune_{snapshot_frames}")  # distributed
     n_blocks = cfg.finetune_frames // cfg.eval_every_frames
     block_fn = fns.finetune_block
     start, results, metric_rows = 0, [], []
-    restored = checkpoint.load_checkpoint(ckpt_dir, ls) if cfg.checkpoint_every_chunks else None
+    restored = (checkpoint.load_checkpoint(ckpt_dir, layout.local_like(ls))  # distributed
+                if cfg.checkpoint_every_chunks else None)
     if restored is not None:
         ls, prog = restored
+        ls = layout.from_local(ls)  # distributed
         start, results, metric_rows = prog["next_block"], prog["results"], prog["metrics"]
     else:
         eval0 = fns.evaluate(ls, jax.vmap(jax.random.fold_in, (0, None))(keys, 99))
@@ -162,22 +169,24 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     t0 = time.perf_counter()
     for b in range(start, n_blocks):
         ls, metrics, returns = block_fn(ls, jnp.int32(b))
+        metrics, returns = layout.host((metrics, returns))  # distributed
         frame = (b + 1) * cfg.eval_every_frames
         results += result_rows(returns, frame)
-        metric_rows += [dict(r, task=task_names[i]) for i, r in
-                        enumerate(_metric_rows(metrics, seed_ids, frame=frame))]
-        _write_rows(out / "results.csv", results)
-        _write_rows(out / "metrics.csv", metric_rows)
+        metric_rows += layout.local_rows([dict(r, task=task_names[i]) for i, r in
+                                          enumerate(_metric_rows(metrics, seed_ids, frame=frame))])
+        _write_rows(layout.file(out / "results.csv"), results)  # distributed: per-process files
+        _write_rows(layout.file(out / "metrics.csv"), metric_rows)
         if cfg.checkpoint_every_chunks and (b + 1) % cfg.checkpoint_every_chunks == 0:
-            checkpoint.save_checkpoint(ckpt_dir, ls, {"next_block": b + 1, "results": results,
-                                                      "metrics": metric_rows})
+            checkpoint.save_checkpoint(ckpt_dir, layout.local(ls), {"next_block": b + 1,
+                                       "results": results, "metrics": metric_rows})
         bar.update(cfg.eval_every_frames)
         bar.set_postfix(fps=f"{(b + 1 - start) * cfg.eval_every_frames * len(seeds) / (time.perf_counter() - t0):.0f}",
                         eval=f"{float(np.mean(returns)):.1f}")
         if stop_after_blocks is not None and b + 1 - start >= stop_after_blocks:
             break
     bar.close()
-    _write_rows(out / "results.csv", results)
+    _write_rows(layout.file(out / "results.csv"), results)
+    distributed.finish(layout, out)  # distributed: process 0 merges results.p<k>.csv
     return results
 
 

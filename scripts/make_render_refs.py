@@ -1,0 +1,76 @@
+"""Reference images from MuJoCo's own OpenGL renderer, for tests/test_render.py (CI has no GL).
+
+For a few dm_control states per domain (resets, then some steps of uniform random actions) this stores the
+physics state (qpos, qvel, act), MuJoCo's 84x84 RGB image of the URLB camera and its segmentation (geom id
+per pixel, -1 where no geom) in envs/assets/render_refs_<domain>.npz.
+
+    MUJOCO_GL=egl python scripts/make_render_refs.py            # or MUJOCO_GL=osmesa (apt-get install libosmesa6)
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import suite  # noqa: E402
+
+ASSETS = pathlib.Path(__file__).resolve().parents[1] / "envs" / "assets"
+CAMERAS = {"walker": 0, "quadruped": 2}  # SPEC §2
+TASKS = {"walker": "walk", "quadruped": "walk"}
+# (seed, random steps before the snapshot): fresh resets and states after falling / walking around.
+STATES = ((0, 0), (1, 0), (2, 30), (3, 60), (4, 120), (5, 200))
+
+
+def render_pair(physics, camera: int, height: int, width: int):
+    """MuJoCo's RGB image and geom-id segmentation (-1 = background / non-geom) for one camera."""
+    model, data = physics.model.ptr, physics.data.ptr
+    with mujoco.Renderer(model, height, width) as r:
+        r.update_scene(data, camera=camera)
+        rgb = r.render().copy()
+        r.enable_segmentation_rendering()
+        r.update_scene(data, camera=camera)
+        seg = r.render().copy()
+    objid, objtype = seg[..., 0], seg[..., 1]
+    geom = np.where(objtype == int(mujoco.mjtObj.mjOBJ_GEOM), objid, -1).astype(np.int32)
+    return rgb, geom
+
+
+def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.ndarray]:
+    out = {k: [] for k in ("qpos", "qvel", "act", "rgb", "seg")}
+    for seed, n_steps in STATES:
+        env = suite.load(domain, TASKS[domain], task_kwargs={"random": seed})
+        env.reset()
+        rng = np.random.RandomState(seed)
+        spec = env.action_spec()
+        for _ in range(n_steps):
+            env.step(rng.uniform(spec.minimum, spec.maximum))
+        physics = env.physics
+        rgb, seg = render_pair(physics, CAMERAS[domain], height, width)
+        out["qpos"].append(physics.data.qpos.copy())
+        out["qvel"].append(physics.data.qvel.copy())
+        out["act"].append(physics.data.act.copy())
+        out["rgb"].append(rgb)
+        out["seg"].append(seg)
+    refs = {k: np.stack(v) for k, v in out.items()}
+    refs["camera"] = np.asarray(CAMERAS[domain])
+    refs["geom_bodyid"] = physics.model.geom_bodyid.copy()
+    return refs
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--domains", nargs="+", default=list(CAMERAS))
+    args = parser.parse_args()
+    for domain in args.domains:
+        refs = make_refs(domain)
+        path = ASSETS / f"render_refs_{domain}.npz"
+        np.savez_compressed(path, **refs)
+        print(f"{path}: {len(refs['rgb'])} states, {path.stat().st_size / 1e3:.0f} kB")
+
+
+if __name__ == "__main__":
+    main()

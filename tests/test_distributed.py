@@ -1,0 +1,201 @@
+"""Learner batches over devices and processes (urlb_jax/distributed.py), and the resumable sweep.
+
+One module fixture starts, side by side, (a) the smoke pipeline with 3 seeds on 4 forced host devices
+(padded to 4 learners) and (b) the same run as two processes joined through jax.distributed (CPU
+collectives, 2 learners per process), and meanwhile runs (c) the single-device reference in this
+process. Each is a separate compile; overlapping them keeps the module to a few minutes. The device
+count is fixed when jax starts, so (a) and (b) are subprocesses: this file is also their entry point.
+"""
+import csv
+import dataclasses
+import importlib.util
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NUM_SEEDS = 3
+
+
+def _cfg():
+    from urlb_jax import config
+
+    return config.smoke(num_seeds=NUM_SEEDS)
+
+
+def _read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _spawn(out, *args, devices=1):
+    flags = "--xla_cpu_use_fusion_emitters=false"
+    if devices > 1:
+        flags += f" --xla_force_host_platform_device_count={devices}"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    log = open(Path(out) / f"log{'_'.join(args)}.txt", "w")
+    proc = subprocess.Popen([sys.executable, __file__, str(out), *args], env=env, stdout=log,
+                            stderr=subprocess.STDOUT)
+    return proc, log.name
+
+
+def _wait(proc, log, timeout=900):
+    try:
+        rc = proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        rc = "timeout"
+    text = Path(log).read_text()
+    assert rc == 0, f"subprocess failed ({rc}):\n{text[-4000:]}"
+    return text
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    from urlb_jax import checkpoint, run
+
+    sharded, multi, single = (tmp_path_factory.mktemp(n) for n in ("sharded", "multi", "single"))
+    port = _free_port()
+    procs = [_spawn(sharded, "sharded", devices=4)]
+    procs += [_spawn(multi, "process", str(k), "2", str(port)) for k in range(2)]
+    cfg = _cfg()
+    run.run_pipeline(cfg, str(single), progress=False)  # the single-device reference
+    logs = [_wait(p, log) for p, log in procs]
+    return cfg, {n: checkpoint.run_dir(d, cfg) for n, d in
+                 (("sharded", sharded), ("multi", multi), ("single", single))}, logs
+
+
+def _assert_tables_close(a, b, value):
+    assert [(r["task"], r["seed"], r["frame"]) for r in a] == [
+        (r["task"], r["seed"], r["frame"]) for r in b]
+    np.testing.assert_allclose([float(r[value]) for r in a], [float(r[value]) for r in b],
+                               rtol=1e-3, atol=1e-2)
+
+
+def _snapshot(d, cfg):
+    import jax
+
+    from urlb_jax import checkpoint, run
+    from urlb_jax.pipeline import Snapshot, seed_keys
+
+    pipe = run.compiled(cfg).pipe
+    like = jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
+                          seed_keys(cfg))
+    return checkpoint.load_snapshot(d, 4000, like, cfg)
+
+
+def test_sharded_run_equals_single_device(runs):
+    cfg, dirs, logs = runs
+    assert "3 learners on 4 cpu device(s)" in logs[0] and "1 phantom learner" in logs[0]
+    single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
+    assert len(single) == 3 * NUM_SEEDS * len(cfg.tasks)  # frames 0, 2000, 4000; phantoms dropped
+    _assert_tables_close(_read_csv(dirs["sharded"] / "finetune_4000" / "results.csv"), single,
+                         "episode_reward")
+    a = _read_csv(dirs["sharded"] / "pretrain_metrics.csv")
+    b = _read_csv(dirs["single"] / "pretrain_metrics.csv")
+    assert [(r["seed"], r["frame"]) for r in a] == [(r["seed"], r["frame"]) for r in b]
+    import jax
+
+    for x, y in zip(jax.tree.leaves(_snapshot(dirs["sharded"], cfg)),
+                    jax.tree.leaves(_snapshot(dirs["single"], cfg))):
+        assert x.shape[0] == NUM_SEEDS
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-3)
+
+
+def test_two_processes_write_their_own_rows_and_merge(runs):
+    cfg, dirs, logs = runs
+    d = dirs["multi"]
+    ft = d / "finetune_4000"
+    parts = [_read_csv(ft / f"results.p{k}.csv") for k in range(2)]
+    # 3 seeds padded to 4 over 2 processes: process 0 holds seeds 1, 2; process 1 seed 3 (+ a phantom)
+    assert {r["seed"] for r in parts[0]} == {"1", "2"} and {r["seed"] for r in parts[1]} == {"3"}
+    merged = _read_csv(ft / "results.csv")
+    _assert_tables_close(merged, _read_csv(dirs["single"] / "finetune_4000" / "results.csv"),
+                         "episode_reward")
+    assert len(_read_csv(d / "pretrain_metrics.csv")) == 2 * NUM_SEEDS
+    assert not list((d / "snapshots").glob("*.p*"))  # parts merged into the usual snapshot layout
+    from urlb_jax import checkpoint
+
+    assert checkpoint.available_snapshots(d) == [2000, 4000]
+    assert _snapshot(d, cfg).agent is not None
+
+
+def _sweep_module():
+    spec = importlib.util.spec_from_file_location("sweep", ROOT / "scripts" / "sweep.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_sweep_skips_finished_runs_and_resumes_the_rest(runs, tmp_path, monkeypatch):
+    from urlb_jax import checkpoint, run
+
+    sweep = _sweep_module()
+    cfg, dirs, _ = runs
+    root = dirs["single"].parents[2]  # <root>/states/walker/icm
+    assert sweep.plan_run(cfg, root) == {"pretrain": False, "finetune": []}  # a real finished run
+
+    base = dataclasses.replace(cfg, finetune_snapshots=(2000, 4000))
+    rnd = dataclasses.replace(base, method="rnd")
+    aps = dataclasses.replace(base, method="aps")
+    for c in (base, rnd):  # icm: all done; rnd: snapshots on disk, 4000 fine-tune stopped early
+        d = checkpoint.run_dir(tmp_path, c)
+        for f in (2000, 4000):
+            (d / "snapshots" / str(f)).mkdir(parents=True)
+            last = c.finetune_frames if (c.method, f) != ("rnd", 4000) else 2000
+            rows = [dict(task=t, seed=c.seed + s, frame=fr, episode_reward=1.0)
+                    for fr in (0, 2000, last) for t in c.tasks for s in range(c.num_seeds)]
+            path = d / f"finetune_{f}" / "results.csv"
+            path.parent.mkdir(parents=True)
+            with open(path, "w") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+    calls = []
+    monkeypatch.setattr(run, "run_pretrain", lambda c, out, **kw: calls.append(("pre", c.method)) or {})
+    monkeypatch.setattr(run, "run_finetune",
+                        lambda c, out, f, snap=None, **kw: calls.append(("ft", c.method, f)))
+    cfgs = sweep.sweep_configs(base, ["icm", "rnd", "aps"], ["walker"])
+    plans = sweep.run_sweep(cfgs, tmp_path, progress=False, log=lambda *a: None)
+    assert [p for _, p in plans] == [{"pretrain": False, "finetune": []},
+                                     {"pretrain": False, "finetune": [4000]},
+                                     {"pretrain": True, "finetune": [2000, 4000]}]
+    assert calls == [("ft", "rnd", 4000), ("pre", "aps"), ("ft", "aps", 2000), ("ft", "aps", 4000)]
+    assert sweep.sweep_configs(base, ["icm", "rnd", "aps"], ["walker"], (1, 2)) == [rnd]
+    del aps
+
+
+def _worker(out, mode, *args):
+    if mode == "process":
+        k, n, port = (int(a) for a in args)
+        from urlb_jax import distributed
+
+        assert distributed.initialize(f"localhost:{port}", n, k)
+    import jax
+
+    from urlb_jax import run
+
+    if mode == "sharded":
+        assert jax.device_count() == 4
+    else:
+        assert jax.process_count() == 2 and jax.device_count() == 2
+    run.run_pipeline(_cfg(), out, progress=False)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                          os.path.join(os.path.expanduser("~"), ".cache", "urlb_jax_xla"))
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
+    _worker(*sys.argv[1:])
