@@ -327,7 +327,10 @@ class Renderer:
         # base colour; textured planes: box-filtered checker (uv footprint from the pixel's cone)
         gid = jnp.asarray(sc.geoms)[idx]
         p_l = jnp.einsum("ri,rij->rj", p - d.geom_xpos[gid], d.geom_xmat[gid])
-        import os; uv = p_l[:, :2] * jnp.asarray(sc.tex_scale)[idx] * float(os.environ.get("SC","1")) + jnp.asarray([float(x) for x in os.environ.get("OFF","0,0").split(",")])
+        # texture space starts at the plane's (-x, +y) corner with v pointing to -y (fitted to MuJoCo's
+        # images; one checker square per 1 / texrepeat)
+        half = m.geom_size[gid][:, :2]
+        uv = jnp.stack([p_l[:, 0] + half[:, 0], half[:, 1] - p_l[:, 1]], -1) * jnp.asarray(sc.tex_scale)[idx]
         cos_in = jnp.maximum(jnp.abs(jnp.sum(n * view, -1)), 0.05)
         w = (dist * self._pixel_angle / cos_in)[:, None] * jnp.asarray(sc.tex_scale)[idx] + 1e-4
 

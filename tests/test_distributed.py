@@ -44,7 +44,7 @@ def _spawn(out, *args, devices=1):
     if devices > 1:
         flags += f" --xla_force_host_platform_device_count={devices}"
     env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
-    log = open(Path(out) / f"log{'_'.join(args)}.txt", "w")
+    log = open(Path(out) / f"log{'_'.join(args)}.txt", "w")  # noqa: SIM115 (the child's stdout)
     proc = subprocess.Popen([sys.executable, __file__, str(out), *args], env=env, stdout=log,
                             stderr=subprocess.STDOUT)
     return proc, log.name
@@ -114,7 +114,7 @@ def test_sharded_run_equals_single_device(runs):
 
 
 def test_two_processes_write_their_own_rows_and_merge(runs):
-    cfg, dirs, logs = runs
+    cfg, dirs, _ = runs
     d = dirs["multi"]
     ft = d / "finetune_4000"
     parts = [_read_csv(ft / f"results.p{k}.csv") for k in range(2)]
@@ -148,7 +148,6 @@ def test_sweep_skips_finished_runs_and_resumes_the_rest(runs, tmp_path, monkeypa
 
     base = dataclasses.replace(cfg, finetune_snapshots=(2000, 4000))
     rnd = dataclasses.replace(base, method="rnd")
-    aps = dataclasses.replace(base, method="aps")
     for c in (base, rnd):  # icm: all done; rnd: snapshots on disk, 4000 fine-tune stopped early
         d = checkpoint.run_dir(tmp_path, c)
         for f in (2000, 4000):
@@ -173,7 +172,6 @@ def test_sweep_skips_finished_runs_and_resumes_the_rest(runs, tmp_path, monkeypa
                                      {"pretrain": True, "finetune": [2000, 4000]}]
     assert calls == [("ft", "rnd", 4000), ("pre", "aps"), ("ft", "aps", 2000), ("ft", "aps", 4000)]
     assert sweep.sweep_configs(base, ["icm", "rnd", "aps"], ["walker"], (1, 2)) == [rnd]
-    del aps
 
 
 def _worker(out, mode, *args):

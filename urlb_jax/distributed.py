@@ -50,7 +50,25 @@ def initialize(coordinator_address: str | None = None, num_processes: int | None
         return False
     jax.distributed.initialize(coordinator_address=coordinator_address, num_processes=num_processes,
                                process_id=process_id, local_device_ids=local_device_ids)
+    _mjx_models_on_local_device()
     return True
+
+
+def _mjx_models_on_local_device() -> None:
+    """mjx.put_model(m) without a device picks jax.devices()[0], which belongs to process 0, so the
+    env's model constants are not addressable on other hosts. Until envs/*.py pass
+    `device=jax.local_devices()[0]` themselves, default it here (only in multi-process jobs)."""
+    from mujoco import mjx
+
+    if getattr(mjx.put_model, "_urlb_local", False):
+        return
+    original = mjx.put_model
+
+    def put_model(m, device=None, **kw):
+        return original(m, device=device or jax.local_devices()[0], **kw)
+
+    put_model._urlb_local = True
+    mjx.put_model = put_model
 
 
 def add_cli_flags(parser) -> None:
@@ -67,8 +85,8 @@ def split_cli(argv: list[str]) -> tuple[dict, list[str]]:
     p = argparse.ArgumentParser(add_help=False)
     add_cli_flags(p)
     known, rest = p.parse_known_args(argv)
-    return dict(coordinator_address=known.coordinator_address, num_processes=known.num_processes,
-                process_id=known.process_id), rest
+    return {"coordinator_address": known.coordinator_address,
+            "num_processes": known.num_processes, "process_id": known.process_id}, rest
 
 
 # ---------------------------------------------------------------------------- the learner layout
@@ -153,13 +171,12 @@ class Layout:
         """Learner i of this layout gets row index[i] of `tree` (e.g. a seed's snapshot for each
         seed x task fine-tune): on the host for host arrays, inside jit for global arrays."""
         index = _pad_rows(np.asarray(index), self.num_padded)
-
-        def take(x):
-            if isinstance(x, jax.Array) and x.sharding.device_set == self.sharding.device_set:
-                return jax.jit(lambda a: a[index], out_shardings=self.sharding)(x)
-            return self.place(np.asarray(x)[index])
-
-        return jax.tree.map(take, tree)
+        leaves = jax.tree.leaves(tree)
+        if all(isinstance(x, jax.Array) and x.sharding.device_set == self.sharding.device_set
+               for x in leaves):  # already on this mesh (e.g. from pre-training): one jitted take
+            take = jax.jit(lambda t: jax.tree.map(lambda a: a[index], t), out_shardings=self.sharding)
+            return take(tree)
+        return self.place(jax.tree.map(lambda x: np.asarray(x)[index], tree))
 
     # -- devices -> host
     def local(self, tree: Any) -> Any:
@@ -169,8 +186,7 @@ class Layout:
 
     def local_like(self, tree: Any) -> Any:
         """ShapeDtypeStructs of `local(tree)` (restore targets for per-process checkpoints)."""
-        keep = len(self.local_ids)
-        return jax.tree.map(lambda x: jax.ShapeDtypeStruct((keep,) + x.shape[1:], x.dtype), tree)
+        return _rows_like(tree, len(self.local_ids))
 
     def host(self, tree: Any) -> Any:
         """Global arrays -> full [num_learners] numpy on every process (an all-gather across
@@ -198,6 +214,8 @@ class Layout:
 def _pad_rows(x: np.ndarray, n: int) -> np.ndarray:
     if x.shape[0] >= n:
         return x[:n]
+    if x.shape[0] == 0:  # a process holding only phantoms
+        return np.zeros((n,) + x.shape[1:], x.dtype)
     return np.concatenate([x, np.repeat(x[-1:], n - x.shape[0], axis=0)])
 
 
@@ -231,8 +249,7 @@ def save_snapshot(layout: Layout, directory: Path, frames: int, snapshot: Any, c
         trees, ids = [], []
         for p in parts:
             learners = json.loads((p / "progress.json").read_text())["learners"]
-            like = jax.tree.map(lambda x: jax.ShapeDtypeStruct((len(learners),) + x.shape[1:],
-                                                               x.dtype), snapshot)
+            like = _rows_like(snapshot, len(learners))
             trees.append(checkpoint._restore_tree(p, like))
             ids += learners
         assert ids == list(range(layout.num_learners)), ids
@@ -240,6 +257,10 @@ def save_snapshot(layout: Layout, directory: Path, frames: int, snapshot: Any, c
         checkpoint.save_snapshot(directory, frames, full, cfg)
         for p in parts:
             shutil.rmtree(p)
+
+
+def _rows_like(tree: Any, n: int) -> Any:
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct((n,) + x.shape[1:], x.dtype), tree)
 
 
 _PART = re.compile(r"^(?P<stem>.+)\.p(?P<k>\d+)\.csv$")

@@ -1,0 +1,59 @@
+"""Renderer throughput: frames/s of jit(vmap(render)) per domain and batch size (URLB camera, 84x84).
+
+    python scripts/benchmark_render.py                                  # walker, quadruped; B = 1, 64, 1024
+    python scripts/benchmark_render.py --domains walker --batches 1 64 --no-shadows --no-reflections
+
+States come from the env's own reset distribution (vmapped), rendering only is timed (after compilation,
+median of --repeats timed calls, block_until_ready).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from envs import registry  # noqa: E402
+from envs.base import batch_reset  # noqa: E402
+from envs.pixels import CAMERAS  # noqa: E402
+from envs.render import make_renderer  # noqa: E402
+
+
+def bench(domain: str, batches, repeats: int, **options):
+    env = registry.make(registry.PRIMAL_TASKS[domain])
+    render = make_renderer(env.mj_model, CAMERAS[domain], 84, 84, **options)
+    fn = jax.jit(jax.vmap(lambda d: render(env.mjx_model, d)))
+    for b in batches:
+        data = batch_reset(env, jax.random.key(0), b).data
+        t0 = time.perf_counter()
+        fn(data).block_until_ready()
+        compile_s = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn(data).block_until_ready()
+            times.append(time.perf_counter() - t0)
+        t = float(np.median(times))
+        print(f"{domain:10s} B={b:5d}  {t * 1e3:9.2f} ms/batch  {b / t:10.0f} frames/s  "
+              f"(compile {compile_s:.1f} s, {len(render.scene.geoms)} geoms, {jax.devices()[0].platform})",
+              flush=True)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--domains", nargs="+", default=["walker", "quadruped"])
+    p.add_argument("--batches", nargs="+", type=int, default=[1, 64, 1024])
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--no-shadows", action="store_true")
+    p.add_argument("--no-reflections", action="store_true")
+    a = p.parse_args()
+    for domain in a.domains:
+        bench(domain, a.batches, a.repeats, shadows=not a.no_shadows, reflections=not a.no_reflections)
+
+
+if __name__ == "__main__":
+    main()
