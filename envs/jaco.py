@@ -326,4 +326,4 @@ def build(settings: str = physics_settings.DEFAULT) -> tuple[DomainSpec, mjx.Mod
         settings=settings,
         notes="MJX model changes vs dm_control: see mjx_model_from_dm_control and docs/ENVIRONMENTS_JACO.md",
     )
-    return spec, mjx.put_model(mj_model)
+    return spec, mjx.put_model(mj_model, device=jax.local_devices()[0])  # this process's device (multi-host)

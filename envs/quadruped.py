@@ -188,4 +188,4 @@ def build_from_options(opts: physics_settings.Options, settings: str = "custom")
         settings=settings,
         notes="floor size 10 for all tasks (URLB run: 100; identical physics)",
     )
-    return spec, mjx.put_model(mj_model)
+    return spec, mjx.put_model(mj_model, device=jax.local_devices()[0])  # this process's device (multi-host)

@@ -273,7 +273,7 @@ class Renderer:
     """
 
     def __init__(self, mj_model: mujoco.MjModel, camera: str | int, height: int = 84, width: int = 84, *,
-                 shadows: bool = True, reflections: bool = True, groups: tuple[int, ...] = (0, 1, 2)):
+                 shadows: bool = True, reflections: bool = False, groups: tuple[int, ...] = (0, 1, 2)):
         if isinstance(camera, str):
             cam = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
             if cam < 0:

@@ -109,4 +109,4 @@ def build_from_options(opts: physics_settings.Options, settings: str = "custom")
                  flip_reward),
         settings=settings,
     )
-    return spec, mjx.put_model(mj_model)
+    return spec, mjx.put_model(mj_model, device=jax.local_devices()[0])  # this process's device (multi-host)

@@ -5,6 +5,9 @@ physics state (qpos, qvel, act), MuJoCo's 84x84 RGB image of the URLB camera and
 per pixel, -1 where no geom) in envs/assets/render_refs_<domain>.npz.
 
     MUJOCO_GL=egl python scripts/make_render_refs.py            # or MUJOCO_GL=osmesa (apt-get install libosmesa6)
+    python scripts/make_render_refs.py --images                  # docs/images/render_<domain>.png (no GL needed)
+
+--images renders the stored states with envs/render.py and writes MuJoCo (top row) vs ours (bottom row).
 """
 from __future__ import annotations
 
@@ -61,11 +64,39 @@ def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.nd
     return refs
 
 
+def save_side_by_side(domain: str, scale: int = 3):
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+    import jax
+    import jax.numpy as jnp
+    from PIL import Image
+
+    from envs import registry
+    from envs.render import make_renderer
+
+    refs = np.load(ASSETS / f"render_refs_{domain}.npz")
+    env = registry.make(registry.PRIMAL_TASKS[domain])
+    render = make_renderer(env.mj_model, int(refs["camera"]))
+
+    def one(qpos, qvel, act):
+        return render(env.mjx_model, env.reset_from(qpos, qvel, act if act.shape[-1] else None).data)
+
+    ours = np.asarray(jax.jit(jax.vmap(one))(*[jnp.asarray(refs[k], jnp.float32) for k in ("qpos", "qvel", "act")]))
+    im = np.concatenate([np.concatenate(list(refs["rgb"]), 1), np.concatenate(list(ours), 1)], 0)
+    path = ASSETS.parents[1] / "docs" / "images" / f"render_{domain}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(im).resize((im.shape[1] * scale, im.shape[0] * scale), Image.NEAREST).save(path)
+    print(path)
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--domains", nargs="+", default=list(CAMERAS))
+    parser.add_argument("--images", action="store_true", help="write the docs' side-by-side PNGs instead")
     args = parser.parse_args()
     for domain in args.domains:
+        if args.images:
+            save_side_by_side(domain)
+            continue
         refs = make_refs(domain)
         path = ASSETS / f"render_refs_{domain}.npz"
         np.savez_compressed(path, **refs)

@@ -1,0 +1,104 @@
+"""envs/render.py and envs/pixels.py against MuJoCo's own renderer (stored references, no GL needed).
+
+References: scripts/make_render_refs.py (mujoco.Renderer, 84x84, URLB cameras) on dm_control states.
+"""
+import functools
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import registry
+from envs.base import auto_reset_step
+from envs.pixels import PixelEnv
+from envs.render import make_renderer
+
+ASSETS = pathlib.Path(__file__).resolve().parents[1] / "envs" / "assets"
+IOU_MIN = {"walker": 0.9, "quadruped": 0.9}
+COLOUR_ERR_MAX = {"walker": 12.0, "quadruped": 12.0}  # mean |ours - MuJoCo| per channel, 0..255
+
+
+@functools.lru_cache(maxsize=None)
+def _rendered(domain):
+    env = registry.make(registry.PRIMAL_TASKS[domain])
+    refs = dict(np.load(ASSETS / f"render_refs_{domain}.npz"))
+    render = make_renderer(env.mj_model, int(refs["camera"]))
+
+    def one(qpos, qvel, act):
+        data = env.reset_from(qpos, qvel, act if act.shape[-1] else None).data
+        return render.with_segmentation(env.mjx_model, data)
+
+    f = jax.jit(jax.vmap(one))
+    args = [jnp.asarray(refs[k], jnp.float32) for k in ("qpos", "qvel", "act")]
+    rgb, seg = f(*args)
+    rgb2, seg2 = f(*args)
+    return env, refs, np.asarray(rgb), np.asarray(seg), np.asarray(rgb2), np.asarray(seg2)
+
+
+def _agent_mask(seg, bodyid):
+    return (seg >= 0) & (bodyid[np.maximum(seg, 0)] > 0)
+
+
+@pytest.mark.parametrize("domain", ["walker", "quadruped"])
+def test_matches_mujoco(domain):
+    env, refs, rgb, seg, _, _ = _rendered(domain)
+    bodyid = refs["geom_bodyid"]
+    ious, errs = [], []
+    for i in range(len(rgb)):
+        ours, theirs = _agent_mask(seg[i], bodyid), _agent_mask(refs["seg"][i], bodyid)
+        ious.append((ours & theirs).sum() / (ours | theirs).sum())
+        errs.append(np.abs(rgb[i].astype(np.float64) - refs["rgb"][i]).mean())
+    print(f"{domain}: agent IoU per state {np.round(ious, 3)} (min {min(ious):.3f}); "
+          f"mean colour error {np.mean(errs):.2f}/255 (per state {np.round(errs, 1)})")
+    assert min(ious) >= IOU_MIN[domain]
+    assert np.mean(errs) <= COLOUR_ERR_MAX[domain]
+    # the background (skybox) and floor geoms agree with MuJoCo's segmentation almost everywhere
+    assert np.mean((seg < 0) == (refs["seg"] < 0)) > 0.97
+
+
+@pytest.mark.parametrize("domain", ["walker", "quadruped"])
+def test_deterministic_finite_shapes(domain):
+    env, refs, rgb, seg, rgb2, seg2 = _rendered(domain)
+    assert rgb.shape == (len(refs["qpos"]), 84, 84, 3) and rgb.dtype == np.uint8
+    assert seg.shape == (len(refs["qpos"]), 84, 84) and seg.dtype == np.int32
+    assert seg.min() >= -1 and seg.max() < env.mj_model.ngeom
+    np.testing.assert_array_equal(rgb, rgb2)
+    np.testing.assert_array_equal(seg, seg2)
+    assert rgb.std() > 10  # not a blank image
+
+
+def test_pixel_env_frame_stack_across_resets():
+    """URLB FrameStack: reset repeats the first frame 3x; each step drops the oldest frame; an
+    auto-reset starts a fresh stack. Batched with jit(vmap)."""
+    env = PixelEnv(registry.make("walker_walk", action_repeat=2))
+    assert env.observation_shape == (9, 84, 84) and env.action_repeat == 2
+    keys = jax.random.split(jax.random.key(0), 2)
+    state = jax.jit(jax.vmap(env.reset))(keys)
+    assert state.obs.shape == (2, 9, 84, 84) and state.obs.dtype == jnp.uint8
+    obs0 = np.asarray(state.obs)
+    for k in (0, 1):
+        np.testing.assert_array_equal(obs0[k, 0:3], obs0[k, 3:6])
+        np.testing.assert_array_equal(obs0[k, 0:3], obs0[k, 6:9])
+    # the newest frame is the renderer's image of the state's data (HWC -> CHW)
+    frame = make_renderer(env.mj_model, 0)(env.mjx_model, jax.tree.map(lambda x: x[0], state.data))
+    diff = np.abs(obs0[0, 6:9].astype(int) - np.transpose(np.asarray(frame), (2, 0, 1)))
+    assert diff.max() <= 2 and np.mean(diff > 0) < 0.01  # vmapped vs single: float rounding only
+    # env 0 is one agent step from its time limit, env 1 is mid-episode
+    state = state.replace(step=jnp.asarray([env.episode_frames - 2, 0], jnp.int32))
+    step = jax.jit(jax.vmap(functools.partial(auto_reset_step, env)))
+    actions = jnp.ones((2, env.action_size))
+    nxt, stepped = step(state, actions)
+    new, last = np.asarray(nxt.obs), np.asarray(stepped.obs)
+    assert bool(stepped.done[0]) and not bool(stepped.done[1])
+    for k in (0, 1):  # the stepped obs shifts the stack by one frame
+        np.testing.assert_array_equal(last[k, 0:6], obs0[k, 3:9])
+        assert not np.array_equal(last[k, 6:9], obs0[k, 6:9])
+    np.testing.assert_array_equal(new[0, 0:3], new[0, 3:6])  # fresh stack after the auto-reset
+    np.testing.assert_array_equal(new[0, 0:3], new[0, 6:9])
+    assert int(nxt.step[0]) == 0
+    np.testing.assert_array_equal(new[1], last[1])
+    assert nxt.info["state_obs"].shape == (2, 24)
+    nxt2, _ = step(nxt, actions)  # the stack keeps rolling from the auto-reset state
+    np.testing.assert_array_equal(np.asarray(nxt2.obs)[0, 0:6], new[0, 3:9])
