@@ -37,7 +37,8 @@ def make(task: str, obs_type: str = "states", *, action_repeat: int = 1,
 
     Args:
       task: one of TASKS, e.g. "walker_walk", "jaco_reach_top_left".
-      obs_type: "states" (pixels: see envs/render.py once available).
+      obs_type: "states" (flat float32 vector) or "pixels" ((9, 84, 84) uint8 frame stack rendered on
+        device by envs/render.py; walker and quadruped).
       action_repeat: control steps per agent step (1 for states in URLB, 2 for pixels).
       settings: physics settings, one of physics_settings.SETTINGS.
     """
@@ -46,8 +47,14 @@ def make(task: str, obs_type: str = "states", *, action_repeat: int = 1,
     domain, name = split_task(task)
     if obs_type not in OBS_TYPES:
         raise ValueError(f"unknown obs_type {obs_type!r}; valid: {OBS_TYPES}")
-    if obs_type == "pixels":
-        raise NotImplementedError("pixel observations are not available yet (issue: pixels)")
+    if obs_type == "pixels" and domain == "jaco":
+        raise NotImplementedError("jaco pixels need visual proxies for its meshes (not done yet); "
+                                  "pixels work for walker and quadruped")
     physics_settings.validate(settings)
     spec, mjx_model = _build_domain(domain, settings)
-    return Env(spec, name, mjx_model, action_repeat=action_repeat, obs_type=obs_type)
+    env = Env(spec, name, mjx_model, action_repeat=action_repeat, obs_type=obs_type)
+    if obs_type == "pixels":
+        from envs.pixels import PixelEnv  # 84x84 RGB, frame stack 3 (SPEC §2); URLB uses action_repeat=2
+
+        return PixelEnv(env)
+    return env

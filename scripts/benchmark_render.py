@@ -14,13 +14,13 @@ import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 
-from envs import registry  # noqa: E402
-from envs.base import batch_reset  # noqa: E402
-from envs.pixels import CAMERAS  # noqa: E402
-from envs.render import make_renderer  # noqa: E402
+from envs import registry
+from envs.base import batch_reset
+from envs.pixels import CAMERAS
+from envs.render import make_renderer
 
 
 def bench(domain: str, batches, repeats: int, **options):

@@ -17,9 +17,9 @@ import pathlib
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from dm_control import suite  # noqa: E402
+import mujoco
+import numpy as np
+from dm_control import suite
 
 ASSETS = pathlib.Path(__file__).resolve().parents[1] / "envs" / "assets"
 CAMERAS = {"walker": 0, "quadruped": 2}  # SPEC §2

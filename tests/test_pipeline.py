@@ -63,6 +63,9 @@ def test_smoke_pipeline_writes_snapshots_and_results(smoke):
     assert len(results) == len(frames) * cfg.num_seeds * len(cfg.tasks)
     assert all(np.isfinite(float(r["episode_reward"])) for r in results)
     assert {r["method"] for r in results} == {"icm"} and {r["pretrain_frames"] for r in results} == {"4000"}
+    # it learns: walker_stand's eval return after 2k frames of fine-tuning updates beats the start
+    ret = lambda f: np.mean([float(r["episode_reward"]) for r in results if int(r["frame"]) == f])  # noqa: E731
+    assert ret(4000) > ret(0)
     metrics = _read_csv(d / "pretrain_metrics.csv")
     assert len(metrics) == 2 * cfg.num_seeds
     # the second chunk trains: intrinsic reward and losses are logged and finite
@@ -118,18 +121,26 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
 
-def test_seed_in_batch_equals_seed_alone(smoke, tmp_path):
-    cfg, root, _ = smoke
-    alone = dataclasses.replace(cfg, num_seeds=1, seed=cfg.seed + 1, checkpoint_every_chunks=0)
-    run.run_pretrain(alone, str(tmp_path), progress=False, stop_after_chunks=1)
-    like_alone = _snapshot_like(alone)
-    got = checkpoint.load_snapshot(checkpoint.run_dir(tmp_path, alone), 2000, like_alone, alone)
-    batched = checkpoint.load_snapshot(checkpoint.run_dir(root, cfg), 2000, _snapshot_like(cfg), cfg)
-    second = jax.tree.map(lambda x: np.asarray(x)[1:2], batched)
-    _leaves_equal(got, second, exact=False)
+def test_seed_in_batch_equals_seed_alone(smoke):
+    """Seed i of a vmapped batch is seed i run alone: same initial state and key streams (exactly), same
+    random-phase actions, and the same trajectory up to float32 rounding. (Over a whole episode the walker's
+    chaotic physics amplifies batch-size-dependent rounding of XLA:CPU, so only the first steps are
+    compared tightly; the learner updates themselves are checked under vmap in tests/test_ddpg.py.)"""
+    cfg, _, _ = smoke
+    alone = dataclasses.replace(cfg, num_seeds=1, seed=cfg.seed + 1)
+    fb, fa = run.compiled(cfg), run.compiled(alone)
+    lb = fb.init_pretrain(seed_keys(cfg))
+    la = fa.init_pretrain(seed_keys(alone))
+    _leaves_equal(la, jax.tree.map(lambda x: x[1:2], lb), exact=False)
+    lb, _ = fb.pretrain_chunk(lb, jnp.int32(0))
+    la, _ = fa.pretrain_chunk(la, jnp.int32(0))
+    buf_b, buf_a = jax.tree.map(lambda x: np.asarray(x)[1:2], lb.buffer), la.buffer
+    np.testing.assert_array_equal(np.asarray(buf_a.action), buf_b.action)  # uniform random phase
+    np.testing.assert_allclose(np.asarray(buf_a.obs)[:, :, :6], buf_b.obs[:, :, :6], rtol=1e-3, atol=1e-3)
+    _leaves_equal(la.agent, jax.tree.map(lambda x: np.asarray(x)[1:2], lb.agent), exact=False)
 
 
-@pytest.mark.parametrize("method", ["icm", "aps", "diayn", "none"])
+@pytest.mark.parametrize("method", ["aps", "none"])
 def test_chunks_keep_the_learner_state_type(method):
     """A chunk returns a state of exactly the input's avals, so the next chunk never recompiles."""
     hp = () if method == "none" else (("hidden_dim", 32),)

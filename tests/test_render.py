@@ -20,7 +20,7 @@ IOU_MIN = {"walker": 0.9, "quadruped": 0.9}
 COLOUR_ERR_MAX = {"walker": 12.0, "quadruped": 12.0}  # mean |ours - MuJoCo| per channel, 0..255
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _rendered(domain):
     env = registry.make(registry.PRIMAL_TASKS[domain])
     refs = dict(np.load(ASSETS / f"render_refs_{domain}.npz"))
@@ -43,7 +43,7 @@ def _agent_mask(seg, bodyid):
 
 @pytest.mark.parametrize("domain", ["walker", "quadruped"])
 def test_matches_mujoco(domain):
-    env, refs, rgb, seg, _, _ = _rendered(domain)
+    _, refs, rgb, seg, _, _ = _rendered(domain)
     bodyid = refs["geom_bodyid"]
     ious, errs = [], []
     for i in range(len(rgb)):
