@@ -18,6 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# Three full pipeline compiles (sharded, two processes, single device): ~15 min of CPU on 2 cores, so
+# outside the default CI run. Run with `pytest -m slow tests/test_distributed.py`.
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 NUM_SEEDS = 3
 
