@@ -89,7 +89,9 @@ def _restore_tree(path: Path, like: Any) -> Any:
     if int(payload["num_leaves"]) != len(leaves):
         raise ValueError(f"{path} holds {int(payload['num_leaves'])} arrays, this config's state has "
                          f"{len(leaves)}: it was written by a different method or network")
-    out = [payload.get(f"leaf_{i:05d}", np.zeros(np.shape(x), x.dtype)) for i, x in enumerate(leaves)]
+    # Host copies: the caller may donate these to a jitted chunk, so no buffer stays shared with orbax.
+    out = [np.array(payload[f"leaf_{i:05d}"]) if f"leaf_{i:05d}" in payload
+           else np.zeros(np.shape(x), x.dtype) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, out)
 
 

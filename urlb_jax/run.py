@@ -52,13 +52,17 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
     """The Pipeline and its jitted, vmapped entry points for a config, built once per process (so
     repeated runs of one config, e.g. a resume or the tests, reuse the compiled functions)."""
     pipe = Pipeline(cfg)
+    # Donating the learner state (replay included) saves a copy on accelerators. On XLA:CPU, a
+    # donated chunk call was seen to hang (waiting on its outputs, no thread running) after earlier
+    # runs in the same process, so CPU does not donate; its state is small there.
+    donate = () if jax.default_backend() == "cpu" else 0
     return SimpleNamespace(
         pipe=pipe,
         init_pretrain=jax.jit(jax.vmap(pipe.init_pretrain)),
-        pretrain_chunk=jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=0),
+        pretrain_chunk=jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=donate),
         init_finetune=jax.jit(jax.vmap(pipe.init_finetune)),
         init_scratch=jax.jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k))),
-        finetune_block=jax.jit(jax.vmap(pipe.finetune_block, in_axes=(0, None)), donate_argnums=0),
+        finetune_block=jax.jit(jax.vmap(pipe.finetune_block, in_axes=(0, None)), donate_argnums=donate),
         evaluate=jax.jit(jax.vmap(pipe.evaluate)),
     )
 
