@@ -48,6 +48,13 @@ def read_config(directory: Path) -> PipelineConfig:
     return config_from_json(path.read_text())
 
 
+def _checkpointer() -> ocp.Checkpointer:
+    """A synchronous orbax checkpointer: nothing runs in background threads after a save returns.
+    (StandardCheckpointer is asynchronous; on XLA:CPU, processes that had used it were seen to hang
+    later in unrelated jax calls, so this code does not use it.)"""
+    return ocp.Checkpointer(ocp.StandardCheckpointHandler())
+
+
 def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
     """Writes `tree` (and optionally progress.json) into a temp dir, then renames it into place."""
     path = Path(path).absolute()
@@ -55,8 +62,7 @@ def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
     tmp = path.parent / f".tmp-{path.name}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    with ocp.StandardCheckpointer() as ckptr:
-        ckptr.save(tmp / "tree", _flat_payload(tree))
+    _checkpointer().save(tmp / "tree", args=ocp.args.StandardSave(_flat_payload(tree)))
     if extra_json is not None:
         (tmp / "progress.json").write_text(json.dumps(extra_json))
     if path.exists():  # replace an older version only once the new one is complete
@@ -84,8 +90,8 @@ def _restore_tree(path: Path, like: Any) -> Any:
     spec = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)  # noqa: E731
     abstract = {f"leaf_{i:05d}": spec(x) for i, x in enumerate(leaves) if np.prod(np.shape(x)) > 0}
     abstract["num_leaves"] = jax.ShapeDtypeStruct((), np.asarray(0).dtype)
-    with ocp.StandardCheckpointer() as ckptr:
-        payload = ckptr.restore(Path(path).absolute() / "tree", abstract)
+    payload = _checkpointer().restore(Path(path).absolute() / "tree",
+                                      args=ocp.args.StandardRestore(abstract))
     if int(payload["num_leaves"]) != len(leaves):
         raise ValueError(f"{path} holds {int(payload['num_leaves'])} arrays, this config's state has "
                          f"{len(leaves)}: it was written by a different method or network")
