@@ -74,15 +74,14 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         return APSState(params, opt.init(params), rms_init((1,)))
 
     def phi(params: Params, obs: Array) -> Array:
-        return sf_net.apply({"params": params}, obs)  # encoder = identity (states); un-normalised
+        return sf_net.apply({"params": params}, obs)  # obs features; un-normalised
+
+    def loss_fn(params, batch: Batch):
+        return -jnp.mean(jnp.sum(batch.skill * l2_normalize(phi(params, batch.next_obs)), axis=1))
 
     def update(mstate: APSState, batch: Batch, key: PRNGKey):
         del key
-
-        def loss_fn(params):
-            return -jnp.mean(jnp.sum(batch.skill * l2_normalize(phi(params, batch.next_obs)), axis=1))
-
-        loss, grads = jax.value_and_grad(loss_fn)(mstate.params)
+        loss, grads = jax.value_and_grad(loss_fn)(mstate.params, batch)
         updates, opt_state = opt.update(grads, mstate.opt_state, mstate.params)
         return mstate._replace(params=optax.apply_updates(mstate.params, updates),
                                opt_state=opt_state), {"aps_loss": loss}
@@ -101,7 +100,12 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         rep = l2_normalize(phi(mstate.params, obs))
         return jax.lax.stop_gradient(solve_task(rep, extr_reward, cfg.reversed_lstsq))
 
-    return Method(name="aps", init=init, update=update, reward=reward, skill_dim=cfg.sf_dim,
+    def encoder_loss(mstate: APSState, batch: Batch, key: PRNGKey):
+        del key  # aps_opt and encoder_opt step together; next_obs is encoded with gradients (aps.py:update)
+        return loss_fn(mstate.params, batch)
+
+    return Method(name="aps", init=init, update=update, reward=reward, encoder_loss=encoder_loss,
+                  skill_dim=cfg.sf_dim,
                   sample_skill=lambda key: sample_task(key, cfg.sf_dim),
                   skill_every=cfg.update_task_every_step,
                   finetune_skill_every=cfg.update_task_every_step, critic_dim=cfg.sf_dim,

@@ -112,7 +112,11 @@ def make_apt(obs_dim: int, action_dim: int, **hparams) -> Method:
         )
         return mstate._replace(rms=rms), r
 
-    return Method(name="apt", init=init, update=update, reward=reward)
+    def encoder_loss(mstate: APTState, batch: Batch, key):
+        del key
+        return loss_fn(mstate.icm.params, batch.obs, batch.action, jax.lax.stop_gradient(batch.next_obs))
+
+    return Method(name="apt", init=init, update=update, reward=reward, encoder_loss=encoder_loss)
 
 
 @register("apt_ind")

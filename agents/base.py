@@ -7,6 +7,9 @@ calls, per gradient step in pre-training (URLB order, agent/icm.py:update):
     ddpg update on batch._replace(reward=r)
 In fine-tuning the method is not updated and the reward is the extrinsic n-step reward.
 
+Pixels: the pipeline augments and encodes the batch once per gradient step (URLB aug_and_encode), hands the
+methods the 39200-D features, and steps the encoder with the gradient of `method.encoder_loss`.
+
 Skills: `sample_skill(key) -> [skill_dim]`; the pipeline draws one at each episode start and, when
 `skill_every > 0`, every `skill_every` agent steps (global step % skill_every == 0), in both phases unless
 `finetune_skill_every` says otherwise. Skill-free methods have skill_dim 0.
@@ -49,6 +52,11 @@ class Method(NamedTuple):
     regress_skill: Callable[[MethodState, Array, Array, PRNGKey], Array] | None = None
     # Which method state the fine-tune starts from: (pretrained, fresh) -> state. Default: pretrained.
     finetune_state: Callable[[MethodState, MethodState], MethodState] = lambda pre, fresh: pre
+    # Pixels: the aux loss whose optimiser step also steps URLB's encoder_opt, as a function of the batch's
+    # obs / next_obs *features* (with URLB's detaches inside); the pipeline differentiates it through the
+    # conv encoder. (mstate, batch, key) -> scalar, the key the same as update's. None: the method cannot
+    # train a pixel encoder (then it runs from states only).
+    encoder_loss: Callable[[MethodState, Batch, PRNGKey], Array] | None = None
 
 
 # name -> factory(obs_dim, action_dim, **hyperparameters) -> Method

@@ -3,7 +3,14 @@
 Actor and critic see concat(obs, skill). The critic has a shared `trunk` on
 concat(obs, skill, action) and twin heads Q1/Q2 with `critic_dim` outputs; for critic_dim > 1
 (APS CriticSF) Q = <psi, skill>. One `update` is URLB's: critic step, actor step against the
-updated critic, soft target update. Pixels (DrQ-v2 encoder + augmentation) are not here yet.
+updated critic, soft target update.
+
+Pixels (DrQ-v2, `pixels=True`): the state also holds the conv encoder (agents/encoder.py) and its Adam state;
+`act` encodes the uint8 stack; actor and critic take the 39200-D features with the pixel architecture (trunk
+width feature_dim 50, an extra actor layer, the action concatenated after the critic trunk). `update` works on
+a batch whose obs / next_obs are already augmented and encoded (the pipeline does that once per gradient step,
+as URLB's agents do); `update_with_obs_grad` also returns d critic_loss / d obs features, through which the
+pipeline trains the encoder when the critic is meant to (SPEC §4.6).
 """
 
 from __future__ import annotations
@@ -11,7 +18,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -45,6 +52,9 @@ class DDPGConfig:
     # URLB quirk: init_from leaves critic_target at its own random init; True copies the
     # transferred critic into it.
     sync_target_on_init: bool = False
+    # URLB quirk (SPEC §4.6): unsupervised agents always feed the critic detached features, so only their aux
+    # losses train the pixel encoder. True: the critic trains it in pre-training (update_encoder's intent).
+    unsup_critic_trains_encoder: bool = False
     # "default", or a jax.default_matmul_precision value: "bfloat16", "tensorfloat32", "float32"
     matmul_precision: str = "default"
 
@@ -54,31 +64,43 @@ class DDPGConfig:
 
 
 class Actor(nn.Module):
-    """trunk Linear -> LN -> Tanh (width hidden_dim for states), Linear -> ReLU, Linear, tanh."""
+    """trunk Linear -> LN -> Tanh (width hidden_dim for states, feature_dim for pixels), Linear -> ReLU,
+    (pixels: Linear -> ReLU,) Linear, tanh."""
 
     action_dim: int
     hidden_dim: int
+    trunk_dim: int | None = None  # None: hidden_dim (states)
+    pixels: bool = False
 
     @nn.compact
     def __call__(self, obs):
-        h = LayerNormTanh(self.hidden_dim, name="trunk")(obs)
+        h = LayerNormTanh(self.trunk_dim or self.hidden_dim, name="trunk")(obs)
         h = nn.relu(dense(self.hidden_dim)(h))
+        if self.pixels:
+            h = nn.relu(dense(self.hidden_dim)(h))
         return jnp.tanh(dense(self.action_dim)(h))
 
 
 class Critic(nn.Module):
     """States: trunk on concat(obs, action) (the action enters before the trunk); each head is
-    Linear -> ReLU -> Linear(critic_dim)."""
+    Linear -> ReLU -> Linear(critic_dim). Pixels: trunk on obs (width feature_dim), then concat the action;
+    each head is Linear -> ReLU -> Linear -> ReLU -> Linear(critic_dim)."""
 
     hidden_dim: int
     critic_dim: int = 1
+    trunk_dim: int | None = None
+    pixels: bool = False
 
     @nn.compact
     def __call__(self, obs, action):
-        h = LayerNormTanh(self.hidden_dim, name="trunk")(jnp.concatenate([obs, action], -1))
-        q1 = MLP((self.hidden_dim, self.critic_dim), name="Q1")(h)
-        q2 = MLP((self.hidden_dim, self.critic_dim), name="Q2")(h)
-        return q1, q2
+        if self.pixels:
+            h = LayerNormTanh(self.trunk_dim, name="trunk")(obs)
+            h = jnp.concatenate([h, action], -1)
+            heads = (self.hidden_dim, self.hidden_dim, self.critic_dim)
+        else:
+            h = LayerNormTanh(self.hidden_dim, name="trunk")(jnp.concatenate([obs, action], -1))
+            heads = (self.hidden_dim, self.critic_dim)
+        return MLP(heads, name="Q1")(h), MLP(heads, name="Q2")(h)
 
 
 @struct.dataclass
@@ -89,6 +111,7 @@ class DDPGState:
     critic_opt_state: optax.OptState
     critic_target_params: Params
     num_updates: Array  # int32
+    encoder: Any = None  # pixels: encoder.EncoderState (params, Adam state); states: None
 
 
 class DDPG(NamedTuple):
@@ -102,18 +125,35 @@ class DDPG(NamedTuple):
     actor: Actor
     critic: Critic
     q_values: Callable[[Params, Array, Array, Array], tuple[Array, Array]]
+    update_with_obs_grad: Callable[..., tuple[DDPGState, Metrics, Array]] = None
+    encode: Callable[[DDPGState, Array], Array] = None  # obs -> features (identity for states)
+    encoder_step: Callable[[Any, Params], Any] = None  # pixels: one encoder_opt step with these grads
+    encoder_apply: Callable[[Params, Array], Array] = None  # pixels: (encoder params, obs) -> features
+    pixels: bool = False
 
 
 def make_ddpg(
-    cfg: DDPGConfig, obs_dim: int, action_dim: int, skill_dim: int = 0, critic_dim: int = 1
+    cfg: DDPGConfig, obs_dim: int, action_dim: int, skill_dim: int = 0, critic_dim: int = 1,
+    obs_shape: tuple[int, ...] | None = None,
 ) -> DDPG:
-    """DDPG functions for obs [.., obs_dim], skill [.., skill_dim], actions [.., action_dim]."""
+    """DDPG functions for obs [.., obs_dim], skill [.., skill_dim], actions [.., action_dim].
+
+    obs_shape (C, H, W) turns on pixels (DrQ-v2): obs_dim is then ignored and the features are the conv
+    encoder's (repr_dim 39200 at 84x84).
+    """
     if critic_dim > 1 and critic_dim != skill_dim:
         raise ValueError(
             f"critic_dim {critic_dim} > 1 needs skill_dim == critic_dim (APS), got {skill_dim}"
         )
-    actor = Actor(action_dim, cfg.hidden_dim)
-    critic = Critic(cfg.hidden_dim, critic_dim)
+    pixels = obs_shape is not None
+    if pixels:
+        from agents import encoder as encoder_lib
+
+        enc_init, enc_apply, enc_step = encoder_lib.make_encoder(tuple(obs_shape), cfg.lr)
+        obs_dim = encoder_lib.repr_dim(obs_shape)
+    trunk_dim = cfg.feature_dim if pixels else None
+    actor = Actor(action_dim, cfg.hidden_dim, trunk_dim, pixels)
+    critic = Critic(cfg.hidden_dim, critic_dim, trunk_dim, pixels)
     tx = optax.adam(cfg.lr, b1=0.9, b2=0.999, eps=1e-8)  # torch.optim.Adam defaults
     stddev_fn = dist.make_schedule(cfg.stddev_schedule)
     in_dim = obs_dim + skill_dim
@@ -141,7 +181,7 @@ def make_ddpg(
         return jnp.sum(q1 * skill, -1), jnp.sum(q2 * skill, -1)
 
     def init(key: PRNGKey) -> DDPGState:
-        k_actor, k_critic = jax.random.split(key)
+        k_actor, k_critic, k_enc = jax.random.split(key, 3)
         x = jnp.zeros((1, in_dim))
         actor_params = actor.init(k_actor, x)["params"]
         critic_params = critic.init(k_critic, x, jnp.zeros((1, action_dim)))["params"]
@@ -152,7 +192,14 @@ def make_ddpg(
             critic_opt_state=tx.init(critic_params),
             critic_target_params=jax.tree.map(jnp.copy, critic_params),
             num_updates=jnp.zeros((), jnp.int32),
+            encoder=enc_init(k_enc) if pixels else None,
         )
+
+    def encode(state: DDPGState, obs: Array) -> Array:
+        if not pixels:
+            return obs
+        with precision():
+            return enc_apply(state.encoder.params, obs)
 
     def act(
         state: DDPGState,
@@ -166,7 +213,7 @@ def make_ddpg(
         """eval: mu. train: mu + N(0, stddev) (no noise clip), clamped to [-1+1e-6, 1-1e-6];
         U(-1, 1) while step < num_expl_steps (ddpg.py:act)."""
         with precision():
-            mu = actor.apply({"params": state.actor_params}, inputs(obs, skill))
+            mu = actor.apply({"params": state.actor_params}, inputs(encode(state, obs), skill))
         if eval_mode:
             return mu
         k_noise, k_unif = jax.random.split(key)
@@ -225,22 +272,20 @@ def make_ddpg(
             "actor_ent": dist.normal_entropy(mu, stddev).sum(-1).mean(),
         }
 
-    def update(
+    def update_with_obs_grad(
         state: DDPGState, batch: Batch, key: PRNGKey, step=None
-    ) -> tuple[DDPGState, Metrics]:
-        """One URLB gradient step: critic, actor on the updated critic, soft target update.
-
-        `step` (the global agent step) is needed only for a non-constant stddev schedule.
-        """
+    ) -> tuple[DDPGState, Metrics, Array]:
+        """`update`, also returning d critic_loss / d batch.obs [B, obs_dim] (for an encoder upstream)."""
         k_critic, k_actor = jax.random.split(key)
-        (_, m_critic), g_critic = jax.value_and_grad(critic_loss, has_aux=True)(
-            state.critic_params,
-            state.critic_target_params,
-            state.actor_params,
-            batch,
-            k_critic,
-            step,
-        )
+
+        def loss_of(critic_params, obs):
+            return critic_loss(critic_params, state.critic_target_params, state.actor_params,
+                               batch._replace(obs=obs), k_critic, step)
+
+        (_, m_critic), (g_critic, g_obs) = jax.value_and_grad(loss_of, argnums=(0, 1), has_aux=True)(
+            state.critic_params, batch.obs)
+        # The actor sees detached features (ddpg.py:update_actor(obs.detach())).
+        batch = jax.tree.map(jax.lax.stop_gradient, batch)
         upd, critic_opt_state = tx.update(g_critic, state.critic_opt_state, state.critic_params)
         critic_params = optax.apply_updates(state.critic_params, upd)
 
@@ -261,8 +306,20 @@ def make_ddpg(
             critic_opt_state=critic_opt_state,
             critic_target_params=target,
             num_updates=state.num_updates + 1,
+            encoder=state.encoder,
         )
-        return new_state, {"batch_reward": batch.reward.mean(), **m_critic, **m_actor}
+        return new_state, {"batch_reward": batch.reward.mean(), **m_critic, **m_actor}, g_obs
+
+    def update(
+        state: DDPGState, batch: Batch, key: PRNGKey, step=None
+    ) -> tuple[DDPGState, Metrics]:
+        """One URLB gradient step: critic, actor on the updated critic, soft target update.
+
+        `step` (the global agent step) is needed only for a non-constant stddev schedule. For pixels the
+        batch holds features; the encoder is not touched here (the unused obs gradient is dead code to XLA).
+        """
+        new_state, metrics, _ = update_with_obs_grad(state, batch, key, step)
+        return new_state, metrics
 
     def init_from(
         fresh: DDPGState, pretrained: DDPGState, transfer_full_critic: bool = False
@@ -278,10 +335,15 @@ def make_ddpg(
                 critic_params = {**fresh.critic_params, "trunk": pretrained.critic_params["trunk"]}
         # URLB quirk: critic_target keeps its construction-time copy of the fresh critic.
         target = critic_params if cfg.sync_target_on_init else fresh.critic_target_params
+        # ddpg.py:init_from also hard-copies the encoder (its Adam state stays fresh).
+        encoder = fresh.encoder
+        if pixels:
+            encoder = fresh.encoder._replace(params=pretrained.encoder.params)
         return fresh.replace(
             actor_params=pretrained.actor_params,
             critic_params=critic_params,
             critic_target_params=target,
+            encoder=encoder,
         )
 
     return DDPG(
@@ -295,4 +357,9 @@ def make_ddpg(
         actor=actor,
         critic=critic,
         q_values=q_values,
+        update_with_obs_grad=update_with_obs_grad,
+        encode=encode,
+        encoder_step=enc_step if pixels else None,
+        encoder_apply=enc_apply if pixels else None,
+        pixels=pixels,
     )

@@ -54,7 +54,7 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         return DIAYNState(params, opt.init(params))
 
     def log_q(params: Params, batch: Batch) -> Array:
-        """log q(z | s') [B] of the batch skill; features = next_obs (encoder = identity)."""
+        """log q(z | s') [B] of the batch skill; features of next_obs (raw states, or conv features)."""
         logp = jax.nn.log_softmax(disc.apply({"params": params}, batch.next_obs), axis=1)
         return jnp.take_along_axis(logp, jnp.argmax(batch.skill, axis=1)[:, None], axis=1)[:, 0]
 
@@ -69,7 +69,12 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         r = (log_q(mstate.params, batch) - math.log(1.0 / cfg.skill_dim)) * cfg.diayn_scale
         return mstate, jax.lax.stop_gradient(r)
 
-    return Method(name="diayn", init=init, update=update, reward=reward, skill_dim=cfg.skill_dim,
+    def encoder_loss(mstate: DIAYNState, batch: Batch, key: PRNGKey):
+        del key  # pixels: next_obs is encoded *with* gradients here (diayn.py:update)
+        return -jnp.mean(log_q(mstate.params, batch))
+
+    return Method(name="diayn", init=init, update=update, reward=reward, encoder_loss=encoder_loss,
+                  skill_dim=cfg.skill_dim,
                   sample_skill=lambda key: one_hot_skill(key, cfg.skill_dim),
                   skill_every=cfg.update_skill_every_step,
                   finetune_skill_every=cfg.update_skill_every_step)

@@ -81,4 +81,9 @@ def make_disagreement(obs_dim: int, action_dim: int, **hparams) -> Method:
         # agent/disagreement.py:get_disagreement: torch.var (unbiased) over models, mean over dims.
         return mstate, jnp.mean(jnp.var(preds, axis=0, ddof=1), axis=-1)
 
-    return Method(name="disagreement", init=init, update=update, reward=reward)
+    def encoder_loss(mstate: AuxState, batch: Batch, key):
+        del key
+        return loss_fn(mstate.params, batch.obs, batch.action, jax.lax.stop_gradient(batch.next_obs))
+
+    return Method(name="disagreement", init=init, update=update, reward=reward,
+                  encoder_loss=encoder_loss)

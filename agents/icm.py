@@ -1,7 +1,7 @@
 """ICM: forward-model prediction error as the intrinsic reward (url_benchmark agent/icm.py, icm.yaml).
 
-States only for now: the features are the raw obs (the encoder is the identity). The loss and reward functions
-take features, so a pixel encoder can be put in front of them later.
+The loss and reward take features: the raw obs for states, the conv features for pixels, where the forward
+loss on obs features (next_obs detached) also trains the encoder (`encoder_loss`, URLB's encoder_opt step).
 """
 
 from __future__ import annotations
@@ -103,4 +103,9 @@ def make_icm(obs_dim: int, action_dim: int, **hparams) -> Method:
         fwd, _ = net.apply(jax.lax.stop_gradient(mstate.params), obs, batch.action, next_obs)
         return mstate, jnp.log(1.0 + cfg.icm_scale * fwd)  # agent/icm.py:compute_intr_reward
 
-    return Method(name="icm", init=init, update=update, reward=reward)
+    def encoder_loss(mstate: AuxState, batch: Batch, key):
+        del key
+        obs, next_obs = features(batch)
+        return loss_fn(mstate.params, obs, batch.action, next_obs)
+
+    return Method(name="icm", init=init, update=update, reward=reward, encoder_loss=encoder_loss)

@@ -97,7 +97,7 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         return jnp.mean(ce), ce
 
     def update(mstate: SMMState, batch: Batch, key: PRNGKey):
-        obs = batch.obs  # encoder = identity (states); SMM uses the current obs s_t
+        obs = batch.obs  # features of the current obs s_t (raw states, or conv features)
         x = jnp.concatenate([obs, batch.skill], axis=1)
         (l_vae, _), g_vae = jax.value_and_grad(vae_loss, has_aux=True)(mstate.vae, x, key)
         (l_disc, _), g_disc = jax.value_and_grad(disc_loss, has_aux=True)(mstate.disc, obs, batch.skill)
@@ -119,5 +119,10 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
 
     # URLB quirk: update_meta's best-z routine is inverted and unreachable, so z is a uniform one-hot per episode
     # in both phases (skill_every = finetune_skill_every = 0).
-    return Method(name="smm", init=init, update=update, reward=reward, skill_dim=cfg.z_dim,
+    def encoder_loss(mstate: SMMState, batch: Batch, key: PRNGKey):
+        # vae_opt and encoder_opt step together (smm.py:update_vae); the discriminator sees detached features.
+        return vae_loss(mstate.vae, jnp.concatenate([batch.obs, batch.skill], axis=1), key)[0]
+
+    return Method(name="smm", init=init, update=update, reward=reward, encoder_loss=encoder_loss,
+                  skill_dim=cfg.z_dim,
                   sample_skill=lambda key: one_hot_skill(key, cfg.z_dim))

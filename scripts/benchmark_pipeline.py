@@ -41,11 +41,13 @@ def bench(domain, method, num_seeds, num_envs, timed_chunks, hidden, batch, prec
     ls = jax.jit(jax.vmap(pipe.init_pretrain))(seed_keys(cfg))
     jax.block_until_ready(ls)
     t_init = time.perf_counter() - t
+    print(f"  {method} seeds={num_seeds} E={num_envs}: init+compile {t_init:.1f}s", flush=True)
     fn = jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=0)
     t = time.perf_counter()
     ls, m = fn(ls, jnp.int32(0))
     jax.block_until_ready(m)
     t_first = time.perf_counter() - t
+    print(f"  first chunk (compile + {chunk} frames/seed, no updates yet) {t_first:.1f}s", flush=True)
     t = time.perf_counter()
     for c in range(1, 1 + timed_chunks):
         ls, m = fn(ls, jnp.int32(c))

@@ -1,6 +1,7 @@
 """Reward-free pre-training of many seeds at once, with snapshots; optionally fine-tunes them after.
 
   python scripts/pretrain.py --preset smoke                 # tiny CPU run of the whole pipeline
+  python scripts/pretrain.py --preset smoke-pixels          # the same from 84x84 pixels (a few CPU minutes)
   python scripts/pretrain.py --domain walker --method icm --num-seeds 10 --out runs
 """
 import dataclasses
@@ -16,7 +17,7 @@ def main(argv=None):
     extra = [a for a in (argv if argv is not None else sys.argv[1:]) if a == "--then-finetune"]
     argv = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--then-finetune"]
     cfg, args = cli.parse(__doc__ + "\n  --then-finetune: fine-tune the snapshots afterwards.", argv)
-    if extra or args.preset == "smoke":
+    if extra or args.preset.startswith("smoke"):
         rows = run.run_pipeline(cfg, args.out, progress=not args.no_progress)
         last = max(r["frame"] for r in rows)
         for r in rows:

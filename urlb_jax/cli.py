@@ -11,7 +11,8 @@ import tyro
 
 from urlb_jax import config as config_lib
 
-PRESETS = {"paper": config_lib.PipelineConfig, "smoke": config_lib.smoke}
+PRESETS = {"paper": config_lib.PipelineConfig, "smoke": config_lib.smoke,
+           "paper-pixels": config_lib.paper_pixels, "smoke-pixels": config_lib.smoke_pixels}
 
 
 def _parse_hparam(text: str):
@@ -25,7 +26,7 @@ def _parse_hparam(text: str):
 
 
 def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.PipelineConfig, argparse.Namespace]:
-    """`--preset {paper,smoke}` picks the defaults; every PipelineConfig field is then a flag
+    """`--preset {paper,smoke,paper-pixels,smoke-pixels}` picks the defaults; every PipelineConfig field is then a flag
     (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
     hyperparameter; `--out DIR` is the runs root."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -41,7 +42,7 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
         importlib.import_module(module)
     default = PRESETS[known.preset](**preset_overrides)
     cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
-                   + "\n\nAlso: --preset {paper,smoke} (defaults), --out DIR, --hparam key=value, --import MODULE,"
+                   + "\n\nAlso: --preset {paper,smoke,paper-pixels,smoke-pixels} (defaults), --out DIR, --hparam key=value, --import MODULE,"
                    " --no-progress.")
     if known.hparam:
         hp = dict(cfg.method_hparams)

@@ -145,3 +145,26 @@ def smoke(**overrides) -> PipelineConfig:
     )
     base.update(overrides)
     return PipelineConfig(**base)
+
+
+def paper_pixels(**overrides) -> PipelineConfig:
+    """The paper's pixel protocol (SPEC §0.2, §6.5): 84x84 frames stacked 3, action repeat 2, batch 256.
+
+    Replay: 1M transitions of single uint8 frames is ~21 GB per seed (urlb_jax/replay.py); lower
+    --replay-capacity to fit many seeds on one GPU.
+    """
+    base = dict(obs_type="pixels", action_repeat=2, ddpg=DDPGConfig(batch_size=256, action_repeat=2))
+    base.update(overrides)
+    return PipelineConfig(**base)
+
+
+def smoke_pixels(**overrides) -> PipelineConfig:
+    """A tiny CPU pixel run (minutes: rendering on CPU is slow): 1 walker seed, 2 envs, ICM with small nets."""
+    base = dict(
+        domain="walker", method="icm", obs_type="pixels", action_repeat=2, num_seeds=1, num_envs=2,
+        pretrain_frames=4_000, snapshots=(4_000,), pretrain_chunk_frames=2_000, finetune_frames=4_000,
+        eval_every_frames=2_000, num_eval_episodes=1, finetune_tasks=("stand",), method_hparams=(("hidden_dim", 32),),
+        ddpg=DDPGConfig(hidden_dim=32, batch_size=16, num_seed_frames=1_000, action_repeat=2),
+    )
+    base.update(overrides)
+    return PipelineConfig(**base)

@@ -17,7 +17,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from agents import ddpg as ddpg_lib
-from agents.base import Method, make_method
+from agents import encoder as encoder_lib
+from agents.base import METHODS, Method, make_method
 from envs import registry
 from envs.base import EnvState
 from urlb_jax import replay
@@ -57,11 +58,18 @@ class Pipeline:
         )
         cfg.validate(self.env.episode_frames)
         self.task_ids = tuple(self.env.tasks.index(t) for t in cfg.tasks)
+        self.pixels = cfg.obs_type == "pixels"
         obs_dim, act_dim = self.env.observation_size, self.env.action_size
+        if self.pixels:  # the methods see the conv features (SPEC §5.9: D = 39200)
+            obs_dim = encoder_lib.repr_dim(self.env.observation_shape)
         self.method: Method = make_method(cfg.method, obs_dim, act_dim, **dict(cfg.method_hparams))
+        if self.pixels and self.method.name != "none" and self.method.encoder_loss is None:
+            raise ValueError(f"method {cfg.method!r} does not run from pixels yet; pixel methods: "
+                             f"{', '.join(pixel_methods())}")
         self.skill_dim = self.method.skill_dim
         self.ddpg = ddpg_lib.make_ddpg(
-            cfg.ddpg, obs_dim, act_dim, skill_dim=self.skill_dim, critic_dim=self.method.critic_dim)
+            cfg.ddpg, obs_dim, act_dim, skill_dim=self.skill_dim, critic_dim=self.method.critic_dim,
+            obs_shape=self.env.observation_shape if self.pixels else None)
         self.E = cfg.num_envs
         self.L = self.env.episode_length  # agent steps per episode
         upd = cfg.ddpg.update_every_steps
@@ -84,6 +92,9 @@ class Pipeline:
         buffer = replay.init(
             self.cfg.replay_slots(self.L, frames), self.L, self.env.observation_shape,
             self.env.action_size, self.skill_dim, self.E,
+            # pixels: single uint8 frames, stacks rebuilt when sampled
+            obs_dtype=jnp.uint8 if self.pixels else jnp.float32,
+            frame_stack=self.env.frame_stack if self.pixels else 1,
         )
         fixed = jnp.zeros((self.skill_dim,), jnp.float32)
         key, k_start = jax.random.split(key)
@@ -92,17 +103,49 @@ class Pipeline:
         return LearnerState(agent, mstate, buffer, env_state, skill, fixed, jnp.zeros((), bool),
                             zeros, zeros, key)
 
+    def critic_trains_encoder(self, reward_free: bool) -> bool:
+        """SPEC §4.6: the DrQ-v2 baseline (method none) trains the encoder through the critic; unsupervised
+        agents never do (URLB quirk: they always detach), unless ddpg.unsup_critic_trains_encoder, which
+        restores update_encoder's intent (true in pre-training, false in fine-tuning)."""
+        if not self.pixels:
+            return False
+        if self.method.name == "none":
+            return True
+        return reward_free and self.cfg.ddpg.unsup_critic_trains_encoder
+
+    def _encode_batch(self, agent, batch, key):
+        """Pixels: augment obs and next_obs independently (RandomShiftsAug) and encode both with the current
+        encoder. Returns (feature batch, vjp from (d obs features, d next features) to encoder grads)."""
+        k_obs, k_next = jax.random.split(key)
+        obs = encoder_lib.random_shift(k_obs, batch.obs)
+        next_obs = encoder_lib.random_shift(k_next, batch.next_obs)
+        apply = self.ddpg.encoder_apply
+        (feat, next_feat), vjp = jax.vjp(lambda p: (apply(p, obs), apply(p, next_obs)),
+                                         agent.encoder.params)
+        return batch._replace(obs=feat, next_obs=next_feat), lambda g: vjp(g)[0]
+
     def _gradient_step(self, reward_free: bool):
         method, ddpg, cfg = self.method, self.ddpg, self.cfg
+        critic_trains_encoder = self.critic_trains_encoder(reward_free)
 
         def step(carry, key):
             agent, mstate, buffer = carry
-            k_sample, k_method, k_reward, k_ddpg = jax.random.split(key, 4)
+            k_sample, k_method, k_reward, k_ddpg, k_aug = jax.random.split(key, 5)
             batch = replay.sample(buffer, k_sample, cfg.ddpg.batch_size, cfg.ddpg.nstep,
                                   cfg.ddpg.discount)
             metrics = {}
+            if self.pixels:
+                # One aug + encode per gradient step, shared by the aux losses, reward and critic.
+                batch, encoder_vjp = self._encode_batch(agent, batch, k_aug)
             if reward_free:
-                # URLB order (agent/icm.py:update): aux update, then reward with the updated nets.
+                if self.pixels and method.encoder_loss is not None:
+                    # The aux optimiser's step is also an encoder_opt step (SPEC §4.6, §5).
+                    g_feat = jax.grad(lambda f: method.encoder_loss(
+                        mstate, batch._replace(obs=f[0], next_obs=f[1]), k_method))((batch.obs, batch.next_obs))
+                    agent = agent.replace(encoder=ddpg.encoder_step(agent.encoder, encoder_vjp(g_feat)))
+                # URLB order (agent/icm.py:update): aux update, then reward with the updated nets, both on
+                # the features computed before the encoder step.
+                batch = jax.tree.map(jax.lax.stop_gradient, batch)
                 mstate, m_method = method.update(mstate, batch, k_method)
                 mstate, intr = method.reward(mstate, batch, k_reward)
                 intr = jax.lax.stop_gradient(intr)
@@ -111,7 +154,13 @@ class Pipeline:
                 batch = batch._replace(reward=intr)
             else:
                 metrics["extr_reward"] = jnp.mean(batch.reward)
-            agent, m_ddpg = ddpg.update(agent, batch, k_ddpg)
+            if critic_trains_encoder:
+                agent, m_ddpg, g_obs = ddpg.update_with_obs_grad(agent, batch, k_ddpg)
+                # next_obs is encoded under no_grad in URLB: only the obs features carry the gradient.
+                grads = encoder_vjp((g_obs, jnp.zeros_like(batch.next_obs)))
+                agent = agent.replace(encoder=ddpg.encoder_step(agent.encoder, grads))
+            else:
+                agent, m_ddpg = ddpg.update(agent, jax.tree.map(jax.lax.stop_gradient, batch), k_ddpg)
             metrics.update(m_ddpg)
             return (agent, mstate, buffer), metrics
 
@@ -197,6 +246,9 @@ class Pipeline:
             keys = jax.random.split(key, n_batches + 1)
             batches = [replay.sample(ls.buffer, k, self.cfg.ddpg.batch_size, self.cfg.ddpg.nstep,
                                      self.cfg.ddpg.discount) for k in keys[:-1]]
+            if self.pixels:  # aps.py regress_meta: obs = aug_and_encode(obs)
+                aug_keys = jax.random.split(keys[-1], n_batches + 1)
+                batches = [self._encode_batch(ls.agent, b, k)[0] for b, k in zip(batches, aug_keys)]
             obs = jnp.concatenate([b.obs for b in batches])
             rew = jnp.concatenate([b.reward for b in batches])
             task = m.regress_skill(ls.method, obs, rew, keys[-1])
@@ -272,6 +324,21 @@ class Pipeline:
 
         (_, ret), _ = jax.lax.scan(body, (states, jnp.zeros((n,))), None, length=self.L)
         return jnp.mean(ret)
+
+
+def pixel_methods() -> list[str]:
+    """Registered methods that run from pixels (they define encoder_loss), plus the DrQ-v2 baseline."""
+    import agents.methods  # noqa: F401  (fills METHODS)
+
+    names = []
+    for name, factory in sorted(METHODS.items()):
+        try:
+            m = factory(8, 2)
+        except Exception:  # noqa: BLE001 (a factory needing arguments cannot be probed)
+            continue
+        if name == "none" or m.encoder_loss is not None:
+            names.append(name)
+    return names
 
 
 def seed_keys(cfg: PipelineConfig) -> Array:

@@ -22,6 +22,11 @@ no skill (L = 1000 and S = 1000 + E slots; jaco L = 250 and S = 4000 + E):
     jaco      (obs 55, action 9):  ~265 MB
 A skill adds 4 * skill_dim bytes per transition (DIAYN 16: +64 MB, APS 10: +40 MB, SMM 4:
 +16 MB). Storing each obs once (next_obs = o[idx+n-1]) halves a transition buffer's obs memory.
+
+Pixels (`frame_stack=k`): each entry stores only the newest uint8 frame [C/k, H, W] of the env's stacked
+obs, and `gather` rebuilds the stack of entry j from frames max(j-k+1, 0) .. j, which is exactly URLB's
+FrameStack (the reset frame repeated at the start of an episode). At 84x84 that is 21,168 bytes per
+transition instead of 63,504: 1M transitions ~21.2 GB per seed, 100k ~2.1 GB (`memory_bytes`).
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class ReplayState:
     cursor: Array  # int32, first slot of the E in-progress episodes (a multiple of E)
     num_valid: Array  # int32, finished slots that can be sampled, <= S - E
     num_envs: int = struct.field(pytree_node=False, default=1)
+    frame_stack: int = struct.field(pytree_node=False, default=1)  # >1: obs holds single frames
 
     @property
     def num_slots(self) -> int:
@@ -64,10 +70,12 @@ def init(
     skill_dim: int,
     num_envs: int,
     obs_dtype=jnp.float32,
+    frame_stack: int = 1,
 ) -> ReplayState:
     """An empty buffer of `num_slots` episodes of `episode_len` agent steps from `num_envs` envs.
 
     num_slots must be a multiple of num_envs and at least 2 * num_envs (E slots are in progress).
+    frame_stack k > 1: obs_shape is the stacked (k*C, H, W) and only the newest C channels are stored.
     """
     if num_envs < 1 or num_slots % num_envs != 0:
         raise ValueError(
@@ -78,6 +86,10 @@ def init(
             f"num_slots ({num_slots}) must be >= 2 * num_envs ({num_envs}): E slots are in progress"
         )
     obs_shape = (int(obs_shape),) if np.ndim(obs_shape) == 0 else tuple(int(d) for d in obs_shape)
+    if frame_stack > 1:
+        if len(obs_shape) != 3 or obs_shape[0] % frame_stack:
+            raise ValueError(f"frame_stack {frame_stack} needs obs (k*C, H, W), got {obs_shape}")
+        obs_shape = (obs_shape[0] // frame_stack, *obs_shape[1:])
     S, T = num_slots, episode_len + 1
     return ReplayState(
         obs=jnp.zeros((S, T, *obs_shape), obs_dtype),
@@ -88,7 +100,24 @@ def init(
         cursor=jnp.zeros((), jnp.int32),
         num_valid=jnp.zeros((), jnp.int32),
         num_envs=num_envs,
+        frame_stack=frame_stack,
     )
+
+
+def _newest_frame(buf: ReplayState, obs: Array) -> Array:
+    """[E, k*C, H, W] stacked obs -> [E, C, H, W] newest frame (frame_stack > 1); obs unchanged otherwise."""
+    if buf.frame_stack == 1:
+        return obs
+    return obs[:, -buf.obs.shape[2]:]
+
+
+def _stacked_obs(buf: ReplayState, slot: Array, idx: Array) -> Array:
+    """obs of entries (slot [B], idx [B]); frame_stack k > 1: concat of frames max(idx-k+1, 0) .. idx."""
+    if buf.frame_stack == 1:
+        return buf.obs[slot, idx]
+    k = buf.frame_stack
+    frames = [buf.obs[slot, jnp.maximum(idx - (k - 1 - i), 0)] for i in range(k)]  # oldest -> newest
+    return jnp.concatenate(frames, axis=1)
 
 
 def _write(arr: Array, t, value: Array, cursor) -> Array:
@@ -102,7 +131,7 @@ def begin_episodes(buf: ReplayState, obs: Array, skill: Array) -> ReplayState:
     """Write entry 0 (reset obs [E, ...], reset meta [E, skill_dim]) of the E current slots."""
     E, c = buf.num_envs, buf.cursor
     return buf.replace(
-        obs=_write(buf.obs, 0, obs, c),
+        obs=_write(buf.obs, 0, _newest_frame(buf, obs), c),
         action=_write(buf.action, 0, jnp.zeros((E, buf.action.shape[-1])), c),
         reward=_write(buf.reward, 0, jnp.zeros((E,)), c),
         discount=_write(buf.discount, 0, jnp.ones((E,)), c),
@@ -117,7 +146,7 @@ def add_step(
     reward and discount, and the meta [E, skill_dim] that chose action t."""
     c = buf.cursor
     return buf.replace(
-        obs=_write(buf.obs, t, obs, c),
+        obs=_write(buf.obs, t, _newest_frame(buf, obs), c),
         action=_write(buf.action, t, action, c),
         reward=_write(buf.reward, t, reward, c),
         discount=_write(buf.discount, t, discount, c),
@@ -140,9 +169,9 @@ def gather(
     skill_offset_fix: bool = False,
 ) -> Batch:
     """The n-step transitions at (slot [B], idx [B]) exactly as replay_buffer.py:_sample builds."""
-    obs = buf.obs[slot, idx - 1]
+    obs = _stacked_obs(buf, slot, idx - 1)
     action = buf.action[slot, idx]
-    next_obs = buf.obs[slot, idx + nstep - 1]
+    next_obs = _stacked_obs(buf, slot, idx + nstep - 1)
     # URLB quirk: the meta of step idx-1 (the previous action's); fixed: the one that chose a[idx]
     skill = buf.skill[slot, idx if skill_offset_fix else idx - 1]
     steps = idx[:, None] + jnp.arange(nstep)  # [B, n]
@@ -199,9 +228,10 @@ def memory_bytes(
     skill_dim: int = 0,
     num_envs: int = 1,
     obs_itemsize: int = 4,
+    frame_stack: int = 1,
 ) -> int:
     """Bytes of a buffer holding `num_transitions` sampleable transitions (per seed)."""
     S = slots_for(num_transitions, episode_len, num_envs)
-    obs_size = int(np.prod(obs_shape))
+    obs_size = int(np.prod(obs_shape)) // frame_stack
     per_entry = obs_size * obs_itemsize + 4 * (action_dim + 2 + skill_dim)
     return S * (episode_len + 1) * per_entry

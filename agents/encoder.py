@@ -1,0 +1,85 @@
+"""DrQ-v2's pixel pieces (url_benchmark agent/ddpg.py Encoder, RandomShiftsAug; SPEC §4.2, §4.4).
+
+- `ConvEncoder`: x / 255 - 0.5, Conv(9 -> 32, 3x3, stride 2) -> ReLU -> 3 x [Conv(32 -> 32, 3x3) -> ReLU], no
+  padding (84 -> 41 -> 39 -> 37 -> 35), flattened in C, H, W order: repr_dim = 32 * 35 * 35 = 39200. Convs use
+  URLB's weight_init (orthogonal, gain sqrt(2), zero bias).
+- `random_shift`: replicate-pad by 4 and crop back at an integer offset in {0..8}^2, drawn per sample and per
+  axis, the same offset for all channels. URLB does this with a bilinear grid_sample whose sampling points fall
+  exactly on pixel centres, i.e. an integer crop, so we crop directly (and keep uint8).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+
+from urlb_jax.types import Array, Params, PRNGKey
+
+conv_init = nn.initializers.orthogonal(math.sqrt(2.0))  # utils.weight_init: gain('relu')
+
+
+class ConvEncoder(nn.Module):
+    """uint8 (or float) obs [..., C, H, W] -> features [..., 32 * h * w] (39200 for 84x84)."""
+
+    num_filters: int = 32
+
+    @nn.compact
+    def __call__(self, obs: Array) -> Array:
+        lead = obs.shape[:-3]
+        x = obs.reshape((-1, *obs.shape[-3:])).astype(jnp.float32) / 255.0 - 0.5
+        x = jnp.transpose(x, (0, 2, 3, 1))  # NCHW -> NHWC for flax
+        for i, stride in enumerate((2, 1, 1, 1)):
+            x = nn.Conv(self.num_filters, (3, 3), strides=(stride, stride), padding="VALID",
+                        kernel_init=conv_init, bias_init=nn.initializers.zeros, name=f"conv{i}")(x)
+            x = nn.relu(x)
+        x = jnp.transpose(x, (0, 3, 1, 2))  # back to C, H, W so the flattening order is torch's
+        return x.reshape((*lead, -1))
+
+
+def repr_dim(obs_shape, num_filters: int = 32) -> int:
+    """Feature size of `ConvEncoder` for obs [C, H, W] (39200 for 84x84)."""
+    _, h, w = obs_shape
+    size = lambda n: ((n - 3) // 2 + 1) - 6  # noqa: E731 (stride-2 conv, then three 3x3 convs)
+    return num_filters * size(h) * size(w)
+
+
+def random_shift(key: PRNGKey, obs: Array, pad: int = 4) -> Array:
+    """RandomShiftsAug(pad): obs [B, C, H, W] -> [B, C, H, W], each sample shifted by its own integer offset."""
+    B, C, H, W = obs.shape
+    padded = jnp.pad(obs, ((0, 0), (0, 0), (pad, pad), (pad, pad)), mode="edge")  # replicate
+    offsets = jax.random.randint(key, (B, 2), 0, 2 * pad + 1)  # (dx, dy): x shifts columns, y rows
+
+    def crop(img, off):
+        return jax.lax.dynamic_slice(img, (0, off[1], off[0]), (C, H, W))
+
+    return jax.vmap(crop)(padded, offsets)
+
+
+class EncoderState(NamedTuple):
+    """The pixel encoder's parameters and its Adam state (URLB `encoder_opt`). Empty for states."""
+
+    params: Params
+    opt_state: optax.OptState
+
+
+def make_encoder(obs_shape, lr: float = 1e-4):
+    """(init(key) -> EncoderState, apply(params, obs) -> features, adam step(state, grads) -> state)."""
+    net = ConvEncoder()
+    tx = optax.adam(lr, b1=0.9, b2=0.999, eps=1e-8)
+
+    def init(key: PRNGKey) -> EncoderState:
+        params = net.init(key, jnp.zeros((1, *obs_shape), jnp.uint8))["params"]
+        return EncoderState(params, tx.init(params))
+
+    def apply(params: Params, obs: Array) -> Array:
+        return net.apply({"params": params}, obs)
+
+    def step(state: EncoderState, grads: Params) -> EncoderState:
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        return EncoderState(optax.apply_updates(state.params, updates), opt_state)
+
+    return init, apply, step
