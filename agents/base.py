@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from urlb_jax.types import Array, Batch, Metrics, PRNGKey
@@ -35,6 +34,14 @@ def no_skill(key: PRNGKey) -> Array:
 def no_update(mstate: MethodState, batch: Batch, key: PRNGKey) -> tuple[MethodState, Metrics]:
     del batch, key
     return mstate, {}
+
+
+class EncoderView(NamedTuple):
+    """The shared pixel encoder as a method sees it (pixels only)."""
+
+    params: Any
+    apply: Callable[[Any, Array], Array]  # (params, uint8 obs [B, C, H, W]) -> features [B, D]
+    init: Callable[[PRNGKey], Any]  # a fresh, independent encoder's params
 
 
 class Method(NamedTuple):
@@ -57,6 +64,15 @@ class Method(NamedTuple):
     # conv encoder. (mstate, batch, key) -> scalar, the key the same as update's. None: the method cannot
     # train a pixel encoder (then it runs from states only).
     encoder_loss: Callable[[MethodState, Batch, PRNGKey], Array] | None = None
+    # Pixels, for methods that update *before* the batch is encoded for the critic (URLB rnd.py, proto.py):
+    # pixel_update(mstate, raw, aug, key, encoder) -> (mstate, metrics, encoder params after the method's own
+    # optimiser, grads for one encoder_opt step or None); pixel_reward(mstate, raw, aug, key, encoder) ->
+    # (mstate, [B] reward) with the updated encoder. raw / aug: the uint8 batch before / after the pipeline's
+    # random shift. pixel_init(mstate, encoder, key) -> mstate adds what needs the encoder (target copies,
+    # optimiser states over the encoder's parameters).
+    pixel_update: Callable[..., tuple[MethodState, Metrics, Any, Any]] | None = None
+    pixel_reward: Callable[..., tuple[MethodState, Array]] | None = None
+    pixel_init: Callable[[MethodState, EncoderView, PRNGKey], MethodState] | None = None
 
 
 # name -> factory(obs_dim, action_dim, **hyperparameters) -> Method

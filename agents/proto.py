@@ -2,6 +2,11 @@
 
 Prototypes C [K, P] are learnt with a SwAV-style loss (Sinkhorn-Knopp targets on next_obs). The reward is the
 distance of z = normalize(predictor(s')) to its topk-th nearest neighbour in a queue of prototype candidates.
+
+Pixels (`pixel_update` / `pixel_reward`): proto.py augments obs and next_obs without gradients, then
+proto_opt = Adam(encoder + predictor + projector + protos) steps the shared encoder through the online branch;
+the target branch encodes next_obs with encoder_target (a copy of the initial encoder, soft-updated with
+tau 0.05 like predictor_target); the reward encodes next_obs with the updated encoder. encoder_opt is not used.
 """
 from __future__ import annotations
 
@@ -12,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from agents.base import Method, make_config, register
+from agents.base import EncoderView, Method, make_config, register
 from urlb_jax.networks import MLP, dense, orthogonal_init
 from urlb_jax.types import Array, Batch, Params, PRNGKey
 
@@ -37,6 +42,7 @@ class ProtoState(NamedTuple):
     opt_state: optax.OptState
     queue: Array  # [queue_size, P]
     queue_ptr: Array  # [] int32
+    encoder_target: Params = None  # pixels: soft-updated copy of the shared encoder
 
 
 def l2_normalize(x: Array, axis: int = -1) -> Array:
@@ -83,7 +89,7 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
 
     def proto_loss(params: Params, target: Params, obs: Array, next_obs: Array) -> Array:
         c = params["protos"]
-        s = predictor.apply({"params": params["predictor"]}, obs)  # encoder = identity (states)
+        s = predictor.apply({"params": params["predictor"]}, obs)  # obs features (states: the obs)
         s = l2_normalize(projector.apply({"params": params["projector"]}, s))
         log_p = jax.nn.log_softmax(s @ c.T / cfg.tau, axis=1)  # [B, K]
         t = l2_normalize(predictor.apply({"params": target}, next_obs))
@@ -120,5 +126,35 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         r = jax.lax.stop_gradient(r)
         return mstate._replace(params=params, queue=queue, queue_ptr=ptr), r
 
+    def pixel_init(mstate: ProtoState, enc: EncoderView, key):
+        del key
+        return mstate._replace(encoder_target=jax.tree.map(jnp.copy, enc.params),
+                               opt_state=opt.init({**mstate.params, "encoder": enc.params}))
+
+    def pixel_update(mstate: ProtoState, raw: Batch, aug: Batch, key, enc: EncoderView):
+        del raw, key
+        params = {**normalize_protos(mstate.params), "encoder": enc.params}
+        next_t = jax.lax.stop_gradient(enc.apply(mstate.encoder_target, aug.next_obs))
+
+        def loss_fn(p):
+            rest = {k: v for k, v in p.items() if k != "encoder"}
+            return proto_loss(rest, mstate.predictor_target, enc.apply(p["encoder"], aug.obs), next_t)
+
+        loss, grads = jax.value_and_grad(loss_fn)(params)
+        updates, opt_state = opt.update(grads, mstate.opt_state, params)
+        params = optax.apply_updates(params, updates)
+        encoder = params.pop("encoder")
+        tau = cfg.encoder_target_tau  # proto.py soft-updates both targets at the end of update()
+        mstate = mstate._replace(
+            params=params, opt_state=opt_state,
+            predictor_target=optax.incremental_update(params["predictor"], mstate.predictor_target, tau),
+            encoder_target=optax.incremental_update(encoder, mstate.encoder_target, tau))
+        return mstate, {"repr_loss": loss}, encoder, None  # no encoder_opt step
+
+    def pixel_reward(mstate: ProtoState, raw: Batch, aug: Batch, key, enc: EncoderView):
+        del raw
+        return reward(mstate, aug._replace(next_obs=enc.apply(enc.params, aug.next_obs)), key)
+
     return Method(name="proto", init=init, update=update, reward=reward,
-                  transfer_full_critic=True)
+                  transfer_full_critic=True, pixel_update=pixel_update, pixel_reward=pixel_reward,
+                  pixel_init=pixel_init)

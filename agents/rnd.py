@@ -3,6 +3,13 @@
 Input normalisation is BatchNorm1d(affine=False) in training mode, which URLB never leaves: every call normalises
 with the batch's own mean and biased variance (eps 1e-5), so BatchNorm's running statistics are never read and are
 not kept here. Then clamp to [-clip_val, clip_val]. Loss and reward use s (obs), not s'.
+
+Pixels (`pixel_update` / `pixel_reward`): the RND module takes the raw uint8 batch, applies its *own*
+RandomShiftsAug (a fresh draw at each call), BatchNorm2d over the 9 channels, clamps, and feeds the result to
+the predictor [the shared agent encoder -> MLP] and the target [an independently initialised encoder -> MLP],
+both encoders applying their /255 - 0.5 on top of the normalised values (as URLB does). rnd_opt holds the
+shared encoder's parameters too and encoder_opt also steps them with the same gradients, so the encoder gets
+two Adam steps per update (URLB quirk, reproduced).
 """
 
 from __future__ import annotations
@@ -14,7 +21,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from agents.base import Method, make_config, register
+from agents.base import EncoderView, Method, make_config, register
+from agents.encoder import random_shift
 from urlb_jax.networks import MLP
 from urlb_jax.running_stats import RMSState, rms_init, rms_update
 from urlb_jax.types import Array, Batch, Params
@@ -35,6 +43,7 @@ class RNDState(NamedTuple):
     target: Params  # frozen
     opt_state: optax.OptState
     rms: RMSState  # running stats of the prediction error
+    target_encoder: Params = None  # pixels: the target's own (frozen) encoder
 
 
 def batch_normalize(x: Array, eps: float) -> Array:
@@ -84,4 +93,39 @@ def make_rnd(obs_dim: int, action_dim: int, **hparams) -> Method:
         r = cfg.rnd_scale * e / (jnp.sqrt(rms.var[0]) + 1e-8)
         return mstate._replace(rms=rms), r
 
-    return Method(name="rnd", init=init, update=update, reward=reward)
+    def pixel_inputs(raw_obs: Array, key) -> Array:
+        """RND.forward's input: own aug, BatchNorm2d(affine=False, batch statistics) over channels, clamp."""
+        x = random_shift(key, raw_obs).astype(jnp.float32)
+        mean = jnp.mean(x, axis=(0, 2, 3), keepdims=True)
+        var = jnp.var(x, axis=(0, 2, 3), keepdims=True)
+        return jnp.clip((x - mean) / jnp.sqrt(var + cfg.bn_eps), -cfg.clip_val, cfg.clip_val)
+
+    def pixel_error(params, mstate: RNDState, enc: EncoderView, x: Array) -> Array:
+        pred = net.apply(params["predictor"], enc.apply(params["encoder"], x))
+        targ = jax.lax.stop_gradient(net.apply(mstate.target, enc.apply(mstate.target_encoder, x)))
+        return jnp.mean(jnp.square(targ - pred), axis=-1)
+
+    def pixel_init(mstate: RNDState, enc: EncoderView, key):
+        params = {"predictor": mstate.predictor, "encoder": enc.params}
+        return mstate._replace(target_encoder=enc.init(key), opt_state=tx.init(params))
+
+    def pixel_update(mstate: RNDState, raw: Batch, aug: Batch, key, enc: EncoderView):
+        del aug  # RND augments the raw batch itself
+        params = {"predictor": mstate.predictor, "encoder": enc.params}
+        x = pixel_inputs(raw.obs, key)
+        loss, grads = jax.value_and_grad(lambda p: jnp.mean(pixel_error(p, mstate, enc, x)))(params)
+        updates, opt_state = tx.update(grads, mstate.opt_state, params)
+        params = optax.apply_updates(params, updates)
+        # URLB quirk: encoder_opt then steps the encoder again with the same gradients
+        return (mstate._replace(predictor=params["predictor"], opt_state=opt_state), {"rnd_loss": loss},
+                params["encoder"], grads["encoder"])
+
+    def pixel_reward(mstate: RNDState, raw: Batch, aug: Batch, key, enc: EncoderView):
+        del aug
+        params = {"predictor": mstate.predictor, "encoder": enc.params}
+        e = jax.lax.stop_gradient(pixel_error(params, mstate, enc, pixel_inputs(raw.obs, key)))
+        rms = rms_update(mstate.rms, e[:, None])
+        return mstate._replace(rms=rms), cfg.rnd_scale * e / (jnp.sqrt(rms.var[0]) + 1e-8)
+
+    return Method(name="rnd", init=init, update=update, reward=reward, pixel_update=pixel_update,
+                  pixel_reward=pixel_reward, pixel_init=pixel_init)

@@ -47,9 +47,6 @@ def make(task: str, obs_type: str = "states", *, action_repeat: int = 1,
     domain, name = split_task(task)
     if obs_type not in OBS_TYPES:
         raise ValueError(f"unknown obs_type {obs_type!r}; valid: {OBS_TYPES}")
-    if obs_type == "pixels" and domain == "jaco":
-        raise NotImplementedError("jaco pixels need visual proxies for its meshes (not done yet); "
-                                  "pixels work for walker and quadruped")
     physics_settings.validate(settings)
     spec, mjx_model = _build_domain(domain, settings)
     env = Env(spec, name, mjx_model, action_repeat=action_repeat, obs_type=obs_type)

@@ -4,7 +4,8 @@ MuJoCo's batch renderer needs MuJoCo Warp and `mjx.ray` has no cylinders, so thi
 pixel against every visible geom (rays x geoms, argmin over geoms; ../shared/MJX.md §2.5). It approximates
 what dm_control's `physics.render` (MuJoCo's OpenGL renderer) shows for the URLB cameras:
 
-* geoms: plane (finite extent from its size), sphere, capsule, ellipsoid, box, cylinder; meshes are skipped.
+* geoms: plane (finite extent from its size), sphere, capsule, ellipsoid, box, cylinder; a mesh is drawn as
+  the convex hull of (at most HULL_VERTICES of) its vertices (jaco's links and fingers).
   Only geoms of groups 0-2 (dm_control's default) with alpha > 0 are drawn.
 * colour: material rgba (via geom_matid) or geom rgba; a textured plane gets a procedural, box-filtered
   checker whose two colours are read from the model's 2D texture (dm_control's `grid`).
@@ -31,11 +32,13 @@ from mujoco import mjx
 
 Array = jax.Array
 
-PLANE, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX = (
+PLANE, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX, MESH = (
     int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_CAPSULE),
     int(mujoco.mjtGeom.mjGEOM_ELLIPSOID), int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_BOX),
+    int(mujoco.mjtGeom.mjGEOM_MESH),
 )
-SUPPORTED = (PLANE, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX)
+SUPPORTED = (PLANE, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX, MESH)
+HULL_VERTICES = 48  # a mesh is drawn as the convex hull of this many of its hull's vertices (see hull_planes)
 _EPS = 1e-4
 _INF = 1e10
 _DEFAULT_RGBA = np.array([0.5, 0.5, 0.5, 1.0], np.float32)
@@ -110,12 +113,45 @@ def _plane_t(o, d, s):
     return _valid(t, (o[..., 2] > 0) & (d[..., 2] < 0) & inside)  # one-sided, like MuJoCo's planes
 
 
+def _hull_t(o, d, planes):
+    """Convex polytope {x: n.x + e <= 0 for every face} (planes [G, F, 4] = (n, e); padding faces n = 0,
+    e = -1 constrain nothing): the ray's entry distance (Kay-Kajiya slabs over the faces)."""
+    n, e = planes[..., :3], planes[..., 3]
+    s = jnp.einsum("...gj,gfj->...gf", o, n) + e  # [R|1, G, F]
+    den = jnp.einsum("rgj,gfj->rgf", d, n)  # [R, G, F]
+    par = jnp.abs(den) < 1e-12
+    t = -s / jnp.where(par, 1.0, den)
+    t_in = jnp.max(jnp.where(~par & (den < 0), t, -_INF), -1)
+    t_out = jnp.min(jnp.where(~par & (den > 0), t, _INF), -1)
+    outside_parallel = jnp.any(par & (s > 0), -1)
+    return _valid(t_in, (t_in <= t_out) & ~outside_parallel)
+
+
+def hull_planes(vertices: np.ndarray, max_vertices: int = HULL_VERTICES) -> np.ndarray:
+    """Face planes [F, 4] (outward unit normal, offset) of the convex hull of `vertices` [N, 3], reduced to
+    at most `max_vertices` hull vertices by farthest-point sampling (an inscribed hull: the silhouette shrinks
+    by at most the sampling gap). Stands in for mesh geoms, which the caster cannot draw exactly."""
+    from scipy.spatial import ConvexHull
+
+    pts = np.asarray(vertices, np.float64)
+    pts = pts[ConvexHull(pts).vertices]
+    if len(pts) > max_vertices:
+        chosen = [int(np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1)))]
+        dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+        while len(chosen) < max_vertices:
+            chosen.append(int(np.argmax(dist)))
+            dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
+        pts = pts[chosen]
+    return ConvexHull(pts).equations.astype(np.float32)  # n.x + e <= 0 inside
+
+
 _INTERSECT = {PLANE: _plane_t, SPHERE: lambda o, d, s: _sphere_t(o, d, s[:, 0]), CAPSULE: _capsule_t,
-              ELLIPSOID: _ellipsoid_t, CYLINDER: _cylinder_t, BOX: _box_t}
+              ELLIPSOID: _ellipsoid_t, CYLINDER: _cylinder_t, BOX: _box_t, MESH: _hull_t}
 
 
-def _local_normal(gtype, p, s):
-    """Outward normal at a local hit point p [R, 3] of geoms with types gtype [R] and sizes s [R, 3]."""
+def _local_normal(gtype, p, s, planes):
+    """Outward normal at a local hit point p [R, 3] of geoms with types gtype [R], sizes s [R, 3] and hull
+    planes [R, F, 4] (meshes: the face the point lies on)."""
     z = jnp.zeros_like(p[..., 0])
     n_plane = jnp.stack([z, z, z + 1.0], -1)
     n_ellipsoid = p / jnp.maximum(s, 1e-9) ** 2
@@ -126,9 +162,11 @@ def _local_normal(gtype, p, s):
     n_cylinder = jnp.where(on_cap[..., None], jnp.stack([z, z, jnp.sign(p[..., 2])], -1), radial)
     q = jnp.abs(p) / jnp.maximum(s, 1e-9)
     n_box = jax.nn.one_hot(jnp.argmax(q, -1), 3) * jnp.sign(p)
+    face = jnp.argmax(jnp.einsum("rj,rfj->rf", p, planes[..., :3]) + planes[..., 3], -1)
+    n_hull = jnp.take_along_axis(planes[..., :3], face[:, None, None], 1)[:, 0]
     n = jnp.select(
-        [gtype[..., None] == t for t in (PLANE, SPHERE, CAPSULE, ELLIPSOID, CYLINDER)],
-        [n_plane, p, n_capsule, n_ellipsoid, n_cylinder],
+        [gtype[..., None] == t for t in (PLANE, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, MESH)],
+        [n_plane, p, n_capsule, n_ellipsoid, n_cylinder, n_hull],
         n_box,
     )
     return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
@@ -149,6 +187,7 @@ class _Scene:
     textured: np.ndarray  # [G] bool
     casters: np.ndarray  # [G] bool: casts shadows / shows in reflections (non-plane)
     bodyid: np.ndarray  # [G]
+    planes: np.ndarray  # [G, F, 4] hull face planes of mesh geoms (padding elsewhere)
 
 
 def _checker_colours(m: mujoco.MjModel, tex: int) -> np.ndarray:
@@ -193,13 +232,25 @@ def _scene(m: mujoco.MjModel, groups: tuple[int, ...]) -> _Scene:
         else:
             scale.append(np.ones(2, np.float32))
     types = m.geom_type[geoms].astype(np.int32)
+    hulls = {int(g): hull_planes(_mesh_vertices(m, int(m.geom_dataid[g]))) for g in geoms if m.geom_type[g] == MESH}
+    n_faces = max([len(h) for h in hulls.values()], default=1)
+    planes = np.tile(np.asarray([0, 0, 0, -1], np.float32), (len(geoms), n_faces, 1))  # padding: no constraint
+    for i, g in enumerate(geoms):
+        if int(g) in hulls:
+            planes[i, :len(hulls[int(g)])] = hulls[int(g)]
     return _Scene(
         geoms=geoms, groups=tuple(spans), types=types, rgb=np.asarray(rgb, np.float32),
         specular=np.asarray(spec, np.float32), shininess=np.asarray(shin, np.float32),
         reflectance=np.asarray(refl, np.float32), checker=np.asarray(checker, np.float32),
         tex_scale=np.asarray(scale, np.float32), textured=np.asarray(textured, bool),
-        casters=types != PLANE, bodyid=m.geom_bodyid[geoms].astype(np.int32),
+        casters=types != PLANE, bodyid=m.geom_bodyid[geoms].astype(np.int32), planes=planes,
     )
+
+
+def _mesh_vertices(m: mujoco.MjModel, mesh: int) -> np.ndarray:
+    """A mesh's vertices [N, 3] in its geom's frame (MuJoCo stores them so after compiling)."""
+    start, n = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
+    return np.asarray(m.mesh_vert[start:start + n])
 
 
 def _sky_table(m: mujoco.MjModel, n: int = 65) -> np.ndarray:
@@ -309,7 +360,8 @@ class Renderer:
             rel = o[..., None, :] - pos[a:b]  # [R|1, g, 3]
             o_l = jnp.einsum("...gi,gij->...gj", rel, mat[a:b])
             d_l = jnp.einsum("ri,gij->rgj", dirs, mat[a:b])
-            ts.append(_INTERSECT[gtype](o_l, d_l, size[a:b]))
+            arg = jnp.asarray(sc.planes[a:b]) if gtype == MESH else size[a:b]
+            ts.append(_INTERSECT[gtype](o_l, d_l, arg))
         t = jnp.concatenate([jnp.broadcast_to(x, (dirs.shape[0], x.shape[-1])) for x in ts], -1)  # [R, G]
         if mask is not None:
             t = jnp.where(jnp.asarray(mask), t, _INF)
@@ -404,7 +456,8 @@ class Renderer:
         p = origin + t[:, None] * dirs
         gid = jnp.asarray(sc.geoms)[idx]
         p_l = jnp.einsum("ri,rij->rj", p - d.geom_xpos[gid], d.geom_xmat[gid])
-        n = jnp.einsum("rij,rj->ri", d.geom_xmat[gid], _local_normal(jnp.asarray(sc.types)[idx], p_l, m.geom_size[gid]))
+        n = jnp.einsum("rij,rj->ri", d.geom_xmat[gid], _local_normal(
+            jnp.asarray(sc.types)[idx], p_l, m.geom_size[gid], jnp.asarray(sc.planes)[idx]))
         cam_fwd = -cam_mat[:, 2]
         colour = self._shade(m, d, p, n, dirs, idx, cam_fwd, t, self.shadows)
         if self.reflections and np.any(sc.reflectance > 0):
@@ -418,7 +471,8 @@ class Renderer:
             rg = jnp.asarray(sc.geoms)[ridx]
             rp_l = jnp.einsum("ri,rij->rj", rp - d.geom_xpos[rg], d.geom_xmat[rg])
             rn = jnp.einsum("rij,rj->ri", d.geom_xmat[rg],
-                            _local_normal(jnp.asarray(sc.types)[ridx], rp_l, m.geom_size[rg]))
+                            _local_normal(jnp.asarray(sc.types)[ridx], rp_l, m.geom_size[rg],
+                                          jnp.asarray(sc.planes)[ridx]))
             rcol = self._shade(m, d, rp, rn, rdir, ridx, cam_fwd, t + rt, False)
             # where a mirrored geom shows, blend it in by the reflectance (measured: the floor elsewhere keeps
             # its full colour in MuJoCo's image)

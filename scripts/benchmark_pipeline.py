@@ -12,7 +12,6 @@ Prints a markdown table last (and writes it to --out).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 import time

@@ -1,6 +1,6 @@
 """Renderer throughput: frames/s of jit(vmap(render)) per domain and batch size (URLB camera, 84x84).
 
-    python scripts/benchmark_render.py                                  # walker, quadruped; B = 1, 64, 1024
+    python scripts/benchmark_render.py                                  # walker, quadruped, jaco; B = 1, 64, 1024
     python scripts/benchmark_render.py --domains walker --batches 1 64 --no-shadows --no-reflections
 
 States come from the env's own reset distribution (vmapped), rendering only is timed (after compilation,
@@ -45,7 +45,7 @@ def bench(domain: str, batches, repeats: int, **options):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--domains", nargs="+", default=["walker", "quadruped"])
+    p.add_argument("--domains", nargs="+", default=["walker", "quadruped", "jaco"])
     p.add_argument("--batches", nargs="+", type=int, default=[1, 64, 1024])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--no-shadows", action="store_true")

@@ -22,8 +22,8 @@ import numpy as np
 from dm_control import suite
 
 ASSETS = pathlib.Path(__file__).resolve().parents[1] / "envs" / "assets"
-CAMERAS = {"walker": 0, "quadruped": 2}  # SPEC §2
-TASKS = {"walker": "walk", "quadruped": "walk"}
+CAMERAS = {"walker": 0, "quadruped": 2, "jaco": 0}  # SPEC §2 (jaco: front_close, its only camera)
+TASKS = {"walker": "walk", "quadruped": "walk", "jaco": "reach_top_left"}
 # (seed, random steps before the snapshot): fresh resets and states after falling / walking around.
 STATES = ((0, 0), (1, 0), (2, 30), (3, 60), (4, 120), (5, 200))
 
@@ -45,7 +45,12 @@ def render_pair(physics, camera: int, height: int, width: int):
 def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.ndarray]:
     out = {k: [] for k in ("qpos", "qvel", "act", "rgb", "seg")}
     for seed, n_steps in STATES:
-        env = suite.load(domain, TASKS[domain], task_kwargs={"random": seed})
+        if domain == "jaco":
+            from envs import jaco
+
+            env = jaco.make_dm_control_env(TASKS[domain], seed=seed)
+        else:
+            env = suite.load(domain, TASKS[domain], task_kwargs={"random": seed})
         env.reset()
         rng = np.random.RandomState(seed)
         spec = env.action_spec()
@@ -61,6 +66,11 @@ def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.nd
     refs = {k: np.stack(v) for k, v in out.items()}
     refs["camera"] = np.asarray(CAMERAS[domain])
     refs["geom_bodyid"] = physics.model.geom_bodyid.copy()
+    m = physics.model.ptr
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
+    # the agent's geoms: the robot's (jaco: the arm and hand, not the Duplo prop); others: every body but world
+    refs["agent_geoms"] = np.asarray([n.startswith("jaco_arm/") if domain == "jaco" else m.geom_bodyid[g] > 0
+                                      for g, n in enumerate(names)])
     return refs
 
 
@@ -74,13 +84,31 @@ def save_side_by_side(domain: str, scale: int = 3):
     from envs.render import make_renderer
 
     refs = np.load(ASSETS / f"render_refs_{domain}.npz")
-    env = registry.make(registry.PRIMAL_TASKS[domain])
-    render = make_renderer(env.mj_model, int(refs["camera"]))
+    if domain == "jaco":  # kinematics by MuJoCo on the CPU (jaco's MJX compile takes minutes there)
+        import mujoco
+        from mujoco import mjx
 
-    def one(qpos, qvel, act):
-        return render(env.mjx_model, env.reset_from(qpos, qvel, act if act.shape[-1] else None).data)
+        from envs import jaco
 
-    ours = np.asarray(jax.jit(jax.vmap(one))(*[jnp.asarray(refs[k], jnp.float32) for k in ("qpos", "qvel", "act")]))
+        mj_model = jaco.mjx_model_from_dm_control(jaco.load_dm_control_model(maxhullvert=jaco.MAXHULLVERT))
+        render = make_renderer(mj_model, int(refs["camera"]))
+        datas = []
+        for qpos in refs["qpos"]:
+            d = mujoco.MjData(mj_model)
+            d.qpos[:] = qpos
+            mujoco.mj_forward(mj_model, d)
+            datas.append(mjx.put_data(mj_model, d))
+        data = jax.tree.map(lambda *x: jnp.stack(x), *datas)
+        ours = np.asarray(jax.jit(jax.vmap(render, in_axes=(None, 0)))(mjx.put_model(mj_model), data))
+    else:
+        env = registry.make(registry.PRIMAL_TASKS[domain])
+        render = make_renderer(env.mj_model, int(refs["camera"]))
+
+        def one(qpos, qvel, act):
+            return render(env.mjx_model, env.reset_from(qpos, qvel, act if act.shape[-1] else None).data)
+
+        args = [jnp.asarray(refs[k], jnp.float32) for k in ("qpos", "qvel", "act")]
+        ours = np.asarray(jax.jit(jax.vmap(one))(*args))
     im = np.concatenate([np.concatenate(list(refs["rgb"]), 1), np.concatenate(list(ours), 1)], 0)
     path = ASSETS.parents[1] / "docs" / "images" / f"render_{domain}.png"
     path.parent.mkdir(parents=True, exist_ok=True)

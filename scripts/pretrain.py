@@ -4,7 +4,6 @@
   python scripts/pretrain.py --preset smoke-pixels          # the same from 84x84 pixels (a few CPU minutes)
   python scripts/pretrain.py --domain walker --method icm --num-seeds 10 --out runs
 """
-import dataclasses
 import os
 import sys
 

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from envs import pixels as pixels_lib  # noqa: E402
 from envs.render import make_renderer  # noqa: E402
 from urlb_jax import checkpoint  # noqa: E402
-from urlb_jax.pipeline import Pipeline, Snapshot, seed_keys  # noqa: E402
+from urlb_jax.pipeline import Pipeline, seed_keys  # noqa: E402
 
 
 def load_agent(run_dir: Path, snapshot_frames: int, seed_index: int, task: str | None):
@@ -37,11 +37,10 @@ def load_agent(run_dir: Path, snapshot_frames: int, seed_index: int, task: str |
         raise ValueError(f"--seed-index {seed_index} out of range: the run has {cfg.num_seeds} seeds")
     pipe = Pipeline(cfg, task)
     keys = seed_keys(cfg)
-    init = jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k)))
     if snapshot_frames:
-        snap = checkpoint.load_snapshot(run_dir, snapshot_frames, jax.eval_shape(init, keys), cfg)
+        snap = checkpoint.load_snapshot(run_dir, snapshot_frames, pipe.snapshot_like(keys), cfg)
     else:
-        snap = init(keys)
+        snap = jax.vmap(lambda k: pipe.fresh(k, k))(keys)
     snap = jax.tree.map(lambda x: jnp.asarray(x)[seed_index], snap)
     return pipe, snap.agent, snap.method
 

@@ -81,14 +81,12 @@ def runs(tmp_path_factory):
 
 
 def _snapshot(d, cfg):
-    import jax
 
     from urlb_jax import checkpoint, run
-    from urlb_jax.pipeline import Snapshot, seed_keys
+    from urlb_jax.pipeline import seed_keys
 
     pipe = run.compiled(cfg).pipe
-    like = jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
-                          seed_keys(cfg))
+    like = pipe.snapshot_like(seed_keys(cfg))
     return checkpoint.load_snapshot(d, 4000, like, cfg)
 
 

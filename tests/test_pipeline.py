@@ -47,8 +47,7 @@ def smoke(tmp_path_factory):
 
 def _snapshot_like(cfg):
     pipe = run.compiled(cfg).pipe
-    return jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
-                          seed_keys(cfg))
+    return pipe.snapshot_like(seed_keys(cfg))
 
 
 def test_smoke_pipeline_writes_snapshots_and_results(smoke):

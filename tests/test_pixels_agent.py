@@ -91,7 +91,8 @@ def test_frame_stacked_replay_equals_full_stacks_across_resets_and_wraparound():
 
 
 def _pipeline(method, **ddpg):
-    hparams = () if method in ("none", "apt_ind") else (("hidden_dim", 32),)  # small aux nets: CPU speed
+    small = {"proto": (("num_protos", 16), ("pred_dim", 8), ("proj_dim", 16), ("queue_size", 32))}
+    hparams = () if method in ("none", "apt_ind") else small.get(method, (("hidden_dim", 32),))  # CPU speed
     cfg = PipelineConfig(method_hparams=hparams,
         domain="walker", method=method, obs_type="pixels", action_repeat=2, num_seeds=1, num_envs=2,
         pretrain_frames=4000, snapshots=(4000,), pretrain_chunk_frames=2000, finetune_frames=2000,
@@ -182,10 +183,13 @@ def test_unsupervised_encoder_is_trained_by_the_aux_loss_only_and_frozen_in_fine
     assert _max_diff(ft_agent.critic_params, agent.critic_params) > 0.0
 
 
-@pytest.mark.parametrize("method", ["icm", "disagreement", "apt", "smm", "diayn", "aps"])
+# CI runs icm (encoder_loss on s) and aps (on s', skills, SF critic); rnd and proto have their own tests below.
+_SLOW = pytest.mark.slow
+@pytest.mark.parametrize("method", ["icm", "aps"] + [pytest.param(m, marks=_SLOW) for m in (
+    "disagreement", "rnd", "apt", "proto", "smm", "diayn")])
 def test_each_pixel_method_steps_the_encoder_and_gives_finite_rewards(method):
     pipe = _pipeline(method)
-    agent, mstate = pipe.ddpg.init(jax.random.PRNGKey(0)), pipe.method.init(jax.random.PRNGKey(1))
+    agent, mstate = pipe.fresh(jax.random.PRNGKey(0), jax.random.PRNGKey(1))
     (new_agent, _, _), metrics = jax.jit(pipe._gradient_step(True))((agent, mstate, _synthetic_pixel_buffer(pipe)),
                                                                     jax.random.PRNGKey(7))
     assert _max_diff(new_agent.encoder.params, agent.encoder.params) > 0.0
@@ -205,4 +209,65 @@ def test_pixel_init_from_copies_the_encoder_with_a_fresh_optimiser():
 def test_methods_without_a_pixel_encoder_rule_say_which_ones_run():
     with pytest.raises(ValueError, match="pixel methods: .*icm"):
         _pipeline("apt_ind")
-    assert {"none", "icm", "disagreement", "apt", "smm", "diayn", "aps"} <= set(pixel_methods())
+    assert {"none", "icm", "disagreement", "rnd", "apt", "proto", "smm", "diayn", "aps"} <= set(pixel_methods())
+
+
+def test_rnd_pixels_double_steps_the_shared_encoder_and_the_critic_sees_the_updated_one():
+    """rnd.py: rnd_opt (predictor + shared encoder) steps, then encoder_opt steps the encoder again with the
+    same gradients; the critic's features are encoded after that."""
+    pipe = _pipeline("rnd")
+    agent, mstate = pipe.fresh(jax.random.PRNGKey(0), jax.random.PRNGKey(1))
+    assert mstate.target_encoder is not None
+    assert _max_diff(mstate.target_encoder, agent.encoder.params) > 0  # an independent init
+    buf = _synthetic_pixel_buffer(pipe)
+    key = jax.random.PRNGKey(8)
+    (new_agent, new_m, _), _ = pipe._gradient_step(True)((agent, mstate, buf), key)
+    k_sample, k_method, _, _, _ = jax.random.split(key, 5)
+    raw = replay.sample(buf, k_sample, 16, 3, 0.99)
+    enc = pipe.encoder_view(agent.encoder.params)
+    m = pipe.method
+    params = {"predictor": mstate.predictor, "encoder": agent.encoder.params}
+    # independent numpy-free recomputation of RND.forward on its own augmented, BatchNorm2d-ed input
+    x = encoder_lib.random_shift(k_method, raw.obs).astype(jnp.float32)
+    x = (x - x.mean((0, 2, 3), keepdims=True)) / jnp.sqrt(x.var((0, 2, 3), keepdims=True) + 1e-5)
+    x = jnp.clip(x, -5, 5)
+
+    def loss(p):
+        from urlb_jax.networks import MLP
+
+        net = MLP((32, 32, 512))
+        pred = net.apply(p["predictor"], enc.apply(p["encoder"], x))
+        targ = net.apply(mstate.target, enc.apply(mstate.target_encoder, x))
+        return jnp.mean(jnp.mean(jnp.square(targ - pred), -1))
+
+    g = jax.grad(loss)(params)
+    tx = optax.adam(1e-4)
+    upd, _ = tx.update(g, mstate.opt_state, params)
+    once = optax.apply_updates(params, upd)["encoder"]
+    upd2, _ = tx.update(g["encoder"], agent.encoder.opt_state, once)
+    twice = optax.apply_updates(once, upd2)
+    assert _max_diff(new_agent.encoder.params, twice) < 1e-6
+    assert _max_diff(new_agent.encoder.params, once) > 1e-7
+    assert _max_diff(new_m.target_encoder, mstate.target_encoder) == 0.0  # frozen
+    del m
+
+
+def test_proto_pixels_steps_the_encoder_with_proto_opt_and_soft_updates_encoder_target():
+    pipe = _pipeline("proto")
+    agent, mstate = pipe.fresh(jax.random.PRNGKey(0), jax.random.PRNGKey(1))
+    assert _max_diff(mstate.encoder_target, agent.encoder.params) == 0.0  # deepcopy at construction
+    (new_agent, new_m, _), metrics = pipe._gradient_step(True)((agent, mstate, _synthetic_pixel_buffer(pipe)),
+                                                               jax.random.PRNGKey(9))
+    assert _max_diff(new_agent.encoder.params, agent.encoder.params) > 0.0
+    # the encoder's own Adam state (encoder_opt) is untouched: proto_opt holds the encoder
+    assert _max_diff(new_agent.encoder.opt_state, agent.encoder.opt_state) == 0.0
+    expected = jax.tree.map(lambda new, old: 0.05 * new + 0.95 * old, new_agent.encoder.params,
+                            mstate.encoder_target)
+    assert _max_diff(new_m.encoder_target, expected) < 1e-7
+    assert np.isfinite(float(metrics["intr_reward"]))
+
+
+def test_pixel_snapshot_shapes_include_the_methods_encoder_parts():
+    pipe = _pipeline("rnd")
+    like = pipe.snapshot_like(jnp.stack([jax.random.PRNGKey(0)] * 2))
+    assert like.method.target_encoder["conv0"]["kernel"].shape == (2, 3, 3, 9, 32)

@@ -16,8 +16,8 @@ from envs.pixels import PixelEnv
 from envs.render import make_renderer
 
 ASSETS = pathlib.Path(__file__).resolve().parents[1] / "envs" / "assets"
-IOU_MIN = {"walker": 0.9, "quadruped": 0.9}
-COLOUR_ERR_MAX = {"walker": 12.0, "quadruped": 12.0}  # mean |ours - MuJoCo| per channel, 0..255
+IOU_MIN = {"walker": 0.9, "quadruped": 0.9, "jaco": 0.8}
+COLOUR_ERR_MAX = {"walker": 12.0, "quadruped": 12.0, "jaco": 12.0}  # mean |ours - MuJoCo| per channel, 0..255
 
 
 @functools.cache
@@ -102,3 +102,43 @@ def test_pixel_env_frame_stack_across_resets():
     assert nxt.info["state_obs"].shape == (2, 24)
     nxt2, _ = step(nxt, actions)  # the stack keeps rolling from the auto-reset state
     np.testing.assert_array_equal(np.asarray(nxt2.obs)[0, 0:6], new[0, 3:9])
+
+
+@functools.cache
+def _rendered_jaco():
+    """Jaco: the MJX model's kinematics by MuJoCo on the CPU (mj_forward, then mjx.put_data), so only the
+    renderer compiles here (jaco's MJX physics takes minutes to compile on CPU)."""
+    import mujoco
+    from mujoco import mjx
+
+    from envs import jaco
+
+    mj_model = jaco.mjx_model_from_dm_control(jaco.load_dm_control_model(maxhullvert=jaco.MAXHULLVERT))
+    refs = dict(np.load(ASSETS / "render_refs_jaco.npz"))
+    render = make_renderer(mj_model, int(refs["camera"]))
+    datas = []
+    for qpos in refs["qpos"]:
+        d = mujoco.MjData(mj_model)
+        d.qpos[:] = qpos
+        mujoco.mj_forward(mj_model, d)
+        datas.append(mjx.put_data(mj_model, d))
+    data = jax.tree.map(lambda *x: jnp.stack(x), *datas)
+    m = mjx.put_model(mj_model)
+    rgb, seg = jax.jit(jax.vmap(render.with_segmentation, in_axes=(None, 0)))(m, data)
+    return refs, np.asarray(rgb), np.asarray(seg)
+
+
+def test_jaco_matches_mujoco():
+    """The arm's meshes are drawn as convex hulls of 48 of their hull vertices (envs/render.py)."""
+    refs, rgb, seg = _rendered_jaco()
+    agent = refs["agent_geoms"]
+    ious, errs = [], []
+    for i in range(len(rgb)):
+        ours, theirs = (seg[i] >= 0) & agent[np.maximum(seg[i], 0)], (refs["seg"][i] >= 0) & agent[
+            np.maximum(refs["seg"][i], 0)]
+        ious.append((ours & theirs).sum() / max((ours | theirs).sum(), 1))
+        errs.append(np.abs(rgb[i].astype(np.float64) - refs["rgb"][i]).mean())
+    print(f"jaco: arm IoU per state {np.round(ious, 3)} (min {min(ious):.3f}); "
+          f"mean colour error {np.mean(errs):.2f}/255 (per state {np.round(errs, 1)})")
+    assert min(ious) >= IOU_MIN["jaco"]
+    assert np.mean(errs) <= COLOUR_ERR_MAX["jaco"]

@@ -18,7 +18,7 @@ from flax import struct
 
 from agents import ddpg as ddpg_lib
 from agents import encoder as encoder_lib
-from agents.base import METHODS, Method, make_method
+from agents.base import METHODS, EncoderView, Method, make_method
 from envs import registry
 from envs.base import EnvState
 from urlb_jax import replay
@@ -63,7 +63,7 @@ class Pipeline:
         if self.pixels:  # the methods see the conv features (SPEC §5.9: D = 39200)
             obs_dim = encoder_lib.repr_dim(self.env.observation_shape)
         self.method: Method = make_method(cfg.method, obs_dim, act_dim, **dict(cfg.method_hparams))
-        if self.pixels and self.method.name != "none" and self.method.encoder_loss is None:
+        if self.pixels and not _runs_from_pixels(self.method):
             raise ValueError(f"method {cfg.method!r} does not run from pixels yet; pixel methods: "
                              f"{', '.join(pixel_methods())}")
         self.skill_dim = self.method.skill_dim
@@ -113,16 +113,39 @@ class Pipeline:
             return True
         return reward_free and self.cfg.ddpg.unsup_critic_trains_encoder
 
+    @staticmethod
+    def _augment(batch, key):
+        """RandomShiftsAug of obs and next_obs, independent draws (uint8 stays uint8)."""
+        k_obs, k_next = jax.random.split(key)
+        return batch._replace(obs=encoder_lib.random_shift(k_obs, batch.obs),
+                              next_obs=encoder_lib.random_shift(k_next, batch.next_obs))
+
+    def encoder_view(self, params) -> EncoderView:
+        init = lambda k: self.ddpg.init(k).encoder.params  # noqa: E731 (an independent encoder)
+        return EncoderView(params, self.ddpg.encoder_apply, init)
+
     def _encode_batch(self, agent, batch, key):
         """Pixels: augment obs and next_obs independently (RandomShiftsAug) and encode both with the current
         encoder. Returns (feature batch, vjp from (d obs features, d next features) to encoder grads)."""
-        k_obs, k_next = jax.random.split(key)
-        obs = encoder_lib.random_shift(k_obs, batch.obs)
-        next_obs = encoder_lib.random_shift(k_next, batch.next_obs)
+        aug = self._augment(batch, key)
         apply = self.ddpg.encoder_apply
-        (feat, next_feat), vjp = jax.vjp(lambda p: (apply(p, obs), apply(p, next_obs)),
+        (feat, next_feat), vjp = jax.vjp(lambda p: (apply(p, aug.obs), apply(p, aug.next_obs)),
                                          agent.encoder.params)
         return batch._replace(obs=feat, next_obs=next_feat), lambda g: vjp(g)[0]
+
+    def _pixel_update_first(self, agent, mstate, raw, k_aug, k_method, k_reward):
+        """URLB rnd.py / proto.py order: the method's update and reward on the uint8 batch first (its own
+        optimiser may step the shared encoder), the critic's features encoded afterwards."""
+        m = self.method
+        aug = self._augment(raw, k_aug)  # the same draw that _encode_batch(k_aug) makes next
+        mstate, metrics, enc_params, enc_grads = m.pixel_update(
+            mstate, raw, aug, k_method, self.encoder_view(agent.encoder.params))
+        encoder = agent.encoder._replace(params=enc_params)
+        if enc_grads is not None:
+            encoder = self.ddpg.encoder_step(encoder, enc_grads)
+        agent = agent.replace(encoder=encoder)
+        mstate, intr = m.pixel_reward(mstate, raw, aug, k_reward, self.encoder_view(encoder.params))
+        return agent, mstate, metrics, jax.lax.stop_gradient(intr)
 
     def _gradient_step(self, reward_free: bool):
         method, ddpg, cfg = self.method, self.ddpg, self.cfg
@@ -134,10 +157,18 @@ class Pipeline:
             batch = replay.sample(buffer, k_sample, cfg.ddpg.batch_size, cfg.ddpg.nstep,
                                   cfg.ddpg.discount)
             metrics = {}
+            update_first = self.pixels and reward_free and method.pixel_update is not None
+            if update_first:
+                agent, mstate, m_method, intr = self._pixel_update_first(
+                    agent, mstate, batch, k_aug, k_method, k_reward)
             if self.pixels:
                 # One aug + encode per gradient step, shared by the aux losses, reward and critic.
                 batch, encoder_vjp = self._encode_batch(agent, batch, k_aug)
-            if reward_free:
+            if update_first:
+                metrics.update(m_method)
+                metrics["intr_reward"] = jnp.mean(intr)
+                batch = batch._replace(reward=intr)
+            elif reward_free:
                 if self.pixels and method.encoder_loss is not None:
                     # The aux optimiser's step is also an encoder_opt step (SPEC §4.6, §5).
                     g_feat = jax.grad(lambda f: method.encoder_loss(
@@ -273,10 +304,22 @@ class Pipeline:
         return run
 
     # ------------------------------------------------------------------ per-seed entry points
+    def fresh(self, k_agent, k_method) -> Snapshot:
+        """A new agent and method state (pixels: with the method's encoder-dependent parts)."""
+        agent, mstate = self.ddpg.init(k_agent), self.method.init(k_method)
+        if self.pixels and self.method.pixel_init is not None:
+            mstate = self.method.pixel_init(mstate, self.encoder_view(agent.encoder.params),
+                                            jax.random.fold_in(k_method, 1))
+        return Snapshot(agent, mstate)
+
+    def snapshot_like(self, keys):
+        """Shapes of a [num_seeds] batch of snapshots, for restoring one from disk."""
+        return jax.eval_shape(jax.vmap(lambda k: self.fresh(k, k)), keys)
+
     def init_pretrain(self, key) -> LearnerState:
         k_agent, k_method, key = jax.random.split(key, 3)
-        return self._init_learner(self.ddpg.init(k_agent), self.method.init(k_method), key,
-                                  self.env.task_id, self.cfg.pretrain_frames)
+        agent, mstate = self.fresh(k_agent, k_method)
+        return self._init_learner(agent, mstate, key, self.env.task_id, self.cfg.pretrain_frames)
 
     def pretrain_chunk(self, ls: LearnerState, chunk: Array):
         """Runs `pretrain_chunk_frames` frames; `chunk` is the (unbatched) chunk index."""
@@ -288,7 +331,7 @@ class Pipeline:
         """URLB init_from: fresh agent, then copy actor + critic trunk (Proto: full critic) from the
         snapshot. snapshot=None is the from-scratch baseline, the same code path otherwise."""
         k_agent, k_method, key = jax.random.split(key, 3)
-        fresh_agent, fresh_method = self.ddpg.init(k_agent), self.method.init(k_method)
+        fresh_agent, fresh_method = self.fresh(k_agent, k_method)
         if snapshot is None:
             agent, mstate = fresh_agent, fresh_method
         else:
@@ -336,9 +379,13 @@ def pixel_methods() -> list[str]:
             m = factory(8, 2)
         except Exception:  # noqa: BLE001 (a factory needing arguments cannot be probed)
             continue
-        if name == "none" or m.encoder_loss is not None:
+        if _runs_from_pixels(m):
             names.append(name)
     return names
+
+
+def _runs_from_pixels(m: Method) -> bool:
+    return m.name == "none" or m.encoder_loss is not None or m.pixel_update is not None
 
 
 def seed_keys(cfg: PipelineConfig) -> Array:

@@ -133,8 +133,7 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     task_ids, keys = layout.place((task_ids, keys))
 
     if snapshot_frames and snapshot is None:
-        like = jax.eval_shape(jax.vmap(lambda k: Snapshot(pipe.ddpg.init(k), pipe.method.init(k))),
-                              seed_keys(cfg))
+        like = pipe.snapshot_like(seed_keys(cfg))
         snapshot = checkpoint.load_snapshot(directory, snapshot_frames, like, cfg)
     if snapshot_frames:
         per_learner = layout.gather(snapshot, seeds)  # distributed
