@@ -22,20 +22,50 @@ from urlb_jax.types import Array, Params, PRNGKey
 conv_init = nn.initializers.orthogonal(math.sqrt(2.0))  # utils.weight_init: gain('relu')
 
 
+def _conv_patches(x: Array, kernel: Array, stride: int) -> Array:
+    """A VALID 3x3 conv as patch extraction + one matmul (x [B, H, W, C], kernel [3, 3, C, O], NHWC).
+
+    Why: on XLA:CPU the gradient of lax.conv inside a loop body (our whole pipeline is a lax.scan) ran ~25x
+    slower than outside one (encoder grad, batch 8: 33 ms alone, 890 ms per step inside a scan); this form
+    ran 108 ms per step inside the scan. Accelerators keep lax.conv (cuDNN)."""
+    patches = jax.lax.conv_general_dilated_patches(
+        x, (3, 3), (stride, stride), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))  # features (C, kh, kw)
+    return patches @ jnp.transpose(kernel, (2, 0, 1, 3)).reshape(-1, kernel.shape[-1])
+
+
+class Conv3x3(nn.Module):
+    """nn.Conv(features, (3, 3), stride, VALID) with the same parameters (kernel [3, 3, C, O], bias [O])."""
+
+    features: int
+    stride: int
+    impl: str = "auto"  # "lax", "patches", or "auto": patches on CPU, lax elsewhere
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        kernel = self.param("kernel", conv_init, (3, 3, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        impl = self.impl if self.impl != "auto" else ("patches" if jax.default_backend() == "cpu" else "lax")
+        if impl == "patches":
+            y = _conv_patches(x, kernel, self.stride)
+        else:
+            y = jax.lax.conv_general_dilated(x, kernel, (self.stride, self.stride), "VALID",
+                                             dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        return y + bias
+
+
 class ConvEncoder(nn.Module):
     """uint8 (or float) obs [..., C, H, W] -> features [..., 32 * h * w] (39200 for 84x84)."""
 
     num_filters: int = 32
+    impl: str = "auto"
 
     @nn.compact
     def __call__(self, obs: Array) -> Array:
         lead = obs.shape[:-3]
         x = obs.reshape((-1, *obs.shape[-3:])).astype(jnp.float32) / 255.0 - 0.5
-        x = jnp.transpose(x, (0, 2, 3, 1))  # NCHW -> NHWC for flax
+        x = jnp.transpose(x, (0, 2, 3, 1))  # NCHW -> NHWC
         for i, stride in enumerate((2, 1, 1, 1)):
-            x = nn.Conv(self.num_filters, (3, 3), strides=(stride, stride), padding="VALID",
-                        kernel_init=conv_init, bias_init=nn.initializers.zeros, name=f"conv{i}")(x)
-            x = nn.relu(x)
+            x = nn.relu(Conv3x3(self.num_filters, stride, self.impl, name=f"conv{i}")(x))
         x = jnp.transpose(x, (0, 3, 1, 2))  # back to C, H, W so the flattening order is torch's
         return x.reshape((*lead, -1))
 

@@ -164,3 +164,25 @@ def test_bad_config_names_the_valid_choices():
         Pipeline(config.smoke(method="curiosity"))
     with pytest.raises(ValueError, match="update_every_steps"):
         config.smoke(num_envs=3).validate(1000)
+
+
+@pytest.mark.slow  # compiles the walker step and the renderer once more (~1 min on 2 CPU cores)
+def test_video_of_a_saved_snapshot(smoke, tmp_path):
+    """scripts/video.py: a deterministic rollout of a pre-trained seed, rendered larger, written as a GIF."""
+    import importlib.util
+
+    from PIL import Image
+
+    cfg, root, _ = smoke
+    spec = importlib.util.spec_from_file_location("video", Path(__file__).parents[1] / "scripts" / "video.py")
+    video = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(video)
+    run_dir = checkpoint.run_dir(root, cfg)
+    path, frames, ret = video.main([str(run_dir), "--snapshot", "4000", "--seed-index", "1", "--steps", "6",
+                                    "--size", "32", "--out", str(tmp_path / "walker.gif")])
+    assert frames.shape == (7, 32, 32, 3) and frames.dtype == np.uint8 and np.isfinite(ret)
+    assert frames.std() > 0  # not a blank image
+    with Image.open(path) as im:
+        assert im.n_frames == 7 and im.size == (32, 32)
+    with pytest.raises(ValueError, match="out of range"):
+        video.main([str(run_dir), "--snapshot", "4000", "--seed-index", "5"])

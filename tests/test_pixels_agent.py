@@ -30,6 +30,19 @@ def test_encoder_repr_dim_and_layers():
     assert first.shape == (32,)
 
 
+def test_encoder_conv_implementations_agree():
+    """The CPU form (patches @ kernel) and lax.conv give the same features and gradients."""
+    obs = jax.random.randint(jax.random.PRNGKey(5), (2, *OBS_SHAPE), 0, 256).astype(jnp.uint8)
+    lax_net, patch_net = encoder_lib.ConvEncoder(impl="lax"), encoder_lib.ConvEncoder(impl="patches")
+    params = lax_net.init(jax.random.PRNGKey(6), obs)
+    a, b = lax_net.apply(params, obs), patch_net.apply(params, obs)
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+    ga = jax.grad(lambda p: jnp.sum(lax_net.apply(p, obs) ** 2))(params)
+    gb = jax.grad(lambda p: jnp.sum(patch_net.apply(p, obs) ** 2))(params)
+    for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
+
+
 def test_encoder_flattens_in_torch_chw_order():
     """Feature i*35*35 + y*35 + x is channel i at (y, x): torch's flatten of [B, C, H, W]."""
     net = encoder_lib.ConvEncoder()

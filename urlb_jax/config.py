@@ -159,12 +159,13 @@ def paper_pixels(**overrides) -> PipelineConfig:
 
 
 def smoke_pixels(**overrides) -> PipelineConfig:
-    """A tiny CPU pixel run (minutes: rendering on CPU is slow): 1 walker seed, 2 envs, ICM with small nets."""
+    """A tiny CPU pixel run: 1 walker seed, 1 env, 2 pre-training episodes (the second with 250 updates), ICM
+    with small nets, batch 8. Slow on CPU (the conv encoder's updates and the renderer dominate)."""
     base = dict(
-        domain="walker", method="icm", obs_type="pixels", action_repeat=2, num_seeds=1, num_envs=2,
-        pretrain_frames=4_000, snapshots=(4_000,), pretrain_chunk_frames=2_000, finetune_frames=4_000,
-        eval_every_frames=2_000, num_eval_episodes=1, finetune_tasks=("stand",), method_hparams=(("hidden_dim", 32),),
-        ddpg=DDPGConfig(hidden_dim=32, batch_size=16, num_seed_frames=1_000, action_repeat=2),
+        domain="walker", method="icm", obs_type="pixels", action_repeat=2, num_seeds=1, num_envs=1,
+        pretrain_frames=2_000, snapshots=(2_000,), pretrain_chunk_frames=1_000, finetune_frames=2_000,
+        eval_every_frames=1_000, num_eval_episodes=1, finetune_tasks=("stand",), method_hparams=(("hidden_dim", 32),),
+        ddpg=DDPGConfig(hidden_dim=32, batch_size=8, num_seed_frames=1_000, action_repeat=2),
     )
     base.update(overrides)
     return PipelineConfig(**base)
