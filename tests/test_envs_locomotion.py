@@ -32,7 +32,8 @@ def references():
     return refs
 
 
-@pytest.fixture(scope="module", params=["dmc", "fast"])
+# dm_control's own solver settings compile ~2 min more on CPU: outside the default CI run (-m slow runs them)
+@pytest.fixture(scope="module", params=[pytest.param("dmc", marks=pytest.mark.slow), "fast"])
 def results(request, references):
     """Per settings and domain: one jitted call over every (task, seed) episode of that domain:
     reset_from's obs and reward, then 20 steps' obs and rewards. Returns {task: (ours, dm_control)}."""

@@ -120,6 +120,7 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
 
+@pytest.mark.slow  # a second pipeline compile (~2.5 min on CPU); the learner-level check (tests/test_ddpg.py) runs in CI
 def test_seed_in_batch_equals_seed_alone(smoke):
     """Seed i of a vmapped batch is seed i run alone: same initial state and key streams (exactly), same
     random-phase actions, and the same trajectory up to float32 rounding. (Over a whole episode the walker's
@@ -141,6 +142,7 @@ def test_seed_in_batch_equals_seed_alone(smoke):
     _leaves_equal(la.agent, jax.tree.map(lambda x: np.asarray(x)[1:2], lb.agent), exact=False)
 
 
+@pytest.mark.slow  # traces the whole pipeline (~40 s on CPU)
 @pytest.mark.parametrize("method", ["aps"])
 def test_chunks_keep_the_learner_state_type(method):
     """A chunk returns a state of exactly the input's avals, so the next chunk never recompiles."""
