@@ -2,6 +2,7 @@
 
   python scripts/benchmark_pipeline.py --domain walker --seeds 1 10 100 --methods icm
   python scripts/benchmark_pipeline.py --seeds 10 --methods icm disagreement rnd apt proto smm diayn aps
+  python scripts/benchmark_pipeline.py --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000
 
 Each configuration compiles one pre-training chunk of E*L frames (one episode per env), runs it once
 (compile + the first episode, which has no updates because no episode has finished yet), then times
@@ -26,14 +27,17 @@ from urlb_jax.config import PipelineConfig  # noqa: E402
 from urlb_jax.pipeline import Pipeline, seed_keys  # noqa: E402
 
 
-def bench(domain, method, num_seeds, num_envs, timed_chunks, hidden, batch, precision, physics):
-    episode = {"walker": 1000, "quadruped": 1000, "jaco": 250}[domain]
+def bench(domain, method, num_seeds, num_envs, timed_chunks, hidden, batch, precision, physics,
+          obs_type="states", replay_capacity=1_000_000):
+    episode = {"walker": 1000, "quadruped": 1000, "jaco": 250}[domain]  # frames
     chunk = num_envs * episode
+    ar = 2 if obs_type == "pixels" else 1  # URLB pixels: action repeat 2
     cfg = PipelineConfig(
         domain=domain, method=method, num_seeds=num_seeds, num_envs=num_envs, physics=physics,
+        obs_type=obs_type, action_repeat=ar, replay_capacity=replay_capacity,
         pretrain_frames=2_000_000 // chunk * chunk, pretrain_chunk_frames=chunk,
         snapshots=(2_000_000 // chunk * chunk,),
-        ddpg=DDPGConfig(hidden_dim=hidden, batch_size=batch, matmul_precision=precision),
+        ddpg=DDPGConfig(hidden_dim=hidden, batch_size=batch, matmul_precision=precision, action_repeat=ar),
     )
     pipe = Pipeline(cfg)
     t = time.perf_counter()
@@ -69,16 +73,20 @@ def main():
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--precision", default="default")
     p.add_argument("--physics", default="fast")
+    p.add_argument("--obs-type", default="states", choices=["states", "pixels"],
+                   help="pixels: action repeat 2; pass --batch-size 256 for the paper's pixel batch")
+    p.add_argument("--replay-capacity", type=int, default=1_000_000,
+                   help="transitions per seed (pixels: ~21 KB each, so lower it for many seeds)")
     p.add_argument("--out", default=None)
     a = p.parse_args()
     rows = []
     for method in a.methods:
         for s in a.seeds:
             r = bench(a.domain, method, s, a.num_envs, a.timed_chunks, a.hidden_dim, a.batch_size,
-                      a.precision, a.physics)
+                      a.precision, a.physics, a.obs_type, a.replay_capacity)
             print(r, flush=True)
             rows.append(r)
-    lines = [f"device: {jax.devices()[0].device_kind}; physics {a.physics}; E={a.num_envs}; "
+    lines = [f"device: {jax.devices()[0].device_kind}; {a.obs_type}; physics {a.physics}; E={a.num_envs}; "
              f"hidden {a.hidden_dim}; batch {a.batch_size}; precision {a.precision}",
              "", "| domain | method | seeds | init+compile s | first chunk (compile) s | steady chunk s | "
              "frames/s (all seeds) | frames/s per seed | updates/chunk | 2M frames wall h (extrapolated) |",
