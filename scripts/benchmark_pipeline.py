@@ -36,7 +36,7 @@ def bench(domain, method, num_seeds, num_envs, timed_chunks, hidden, batch, prec
         domain=domain, method=method, num_seeds=num_seeds, num_envs=num_envs, physics=physics,
         obs_type=obs_type, action_repeat=ar, replay_capacity=replay_capacity,
         pretrain_frames=2_000_000 // chunk * chunk, pretrain_chunk_frames=chunk,
-        snapshots=(2_000_000 // chunk * chunk,),
+        snapshots=(2_000_000 // chunk * chunk,), finetune_frames=chunk, eval_every_frames=chunk,
         ddpg=DDPGConfig(hidden_dim=hidden, batch_size=batch, matmul_precision=precision, action_repeat=ar),
     )
     pipe = Pipeline(cfg)

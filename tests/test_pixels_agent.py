@@ -284,3 +284,13 @@ def test_pixel_snapshot_shapes_include_the_methods_encoder_parts():
     pipe = _pipeline("rnd")
     like = pipe.snapshot_like(jnp.stack([jax.random.PRNGKey(0)] * 2))
     assert like.method.target_encoder["conv0"]["kernel"].shape == (2, 3, 3, 9, 32)
+
+
+@pytest.mark.parametrize("domain", ["walker", "quadruped", "jaco"])
+def test_paper_pixels_preset_is_a_valid_config_for_every_domain(domain):
+    from urlb_jax import config
+
+    pipe = Pipeline(config.paper_pixels(domain=domain, method="icm"))
+    assert pipe.env.observation_shape == OBS_SHAPE and pipe.cfg.action_repeat == 2
+    assert pipe.cfg.ddpg.batch_size == 256 and pipe.env.camera == {"walker": 0, "quadruped": 2,
+                                                                     "jaco": "front_close"}[domain]

@@ -153,7 +153,9 @@ def paper_pixels(**overrides) -> PipelineConfig:
     Replay: 1M transitions of single uint8 frames is ~21 GB per seed (urlb_jax/replay.py); lower
     --replay-capacity to fit many seeds on one GPU.
     """
-    base = dict(obs_type="pixels", action_repeat=2, ddpg=DDPGConfig(batch_size=256, action_repeat=2))
+    # num_envs 8: with action repeat 2 a vector step is 16 frames, which divides the 10k-frame eval period
+    # (16 envs would make it 32, which does not)
+    base = dict(obs_type="pixels", action_repeat=2, num_envs=8, ddpg=DDPGConfig(batch_size=256, action_repeat=2))
     base.update(overrides)
     return PipelineConfig(**base)
 
