@@ -1,9 +1,9 @@
 """Learner batches over devices and processes (urlb_jax/distributed.py), and the resumable sweep.
 
-One module fixture starts, side by side, (a) the smoke pipeline with 3 seeds on 4 forced host devices
-(padded to 4 learners) and (b) the same run as two processes joined through jax.distributed (CPU
-collectives, 2 learners per process), and meanwhile runs (c) the single-device reference in this
-process. Each is a separate compile; overlapping them keeps the module to a few minutes. The device
+One module fixture runs, one after the other, (c) the single-device reference in this process, (a) the
+smoke pipeline with 3 seeds on 4 forced host devices (padded to 4 learners) and (b) the same run as two
+processes joined through jax.distributed (CPU collectives, 2 learners per process). Each is a separate
+compile. The device
 count is fixed when jax starts, so (a) and (b) are subprocesses: this file is also their entry point.
 """
 import csv
@@ -47,7 +47,10 @@ def _spawn(out, *args, devices=1):
     flags = "--xla_cpu_use_fusion_emitters=false"
     if devices > 1:
         flags += f" --xla_force_host_platform_device_count={devices}"
-    env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    # Each child compiles into its own cache: with the shared one, three JAX processes at once on 2 cores
+    # hung (BlockUntilReady, no thread running) twice on 2026-12-15.
+    env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS=flags, JAX_PLATFORMS="cpu",
+               JAX_COMPILATION_CACHE_DIR=str(Path(out) / "xla_cache"))
     log = open(Path(out) / f"log{'_'.join(args)}.txt", "w")  # noqa: SIM115 (the child's stdout)
     proc = subprocess.Popen([sys.executable, __file__, str(out), *args], env=env, stdout=log,
                             stderr=subprocess.STDOUT)
@@ -70,12 +73,14 @@ def runs(tmp_path_factory):
     from urlb_jax import checkpoint, run
 
     sharded, multi, single = (tmp_path_factory.mktemp(n) for n in ("sharded", "multi", "single"))
-    port = _free_port()
-    procs = [_spawn(sharded, "sharded", devices=4)]
-    procs += [_spawn(multi, "process", str(k), "2", str(port)) for k in range(2)]
     cfg = _cfg()
+    # One run at a time (the two processes of the multi-process run together, necessarily): with all three
+    # runs at once on 2 cores the in-process reference hung in XLA:CPU (see _spawn).
     run.run_pipeline(cfg, str(single), progress=False)  # the single-device reference
-    logs = [_wait(p, log) for p, log in procs]
+    logs = [_wait(*_spawn(sharded, "sharded", devices=4))]
+    port = _free_port()
+    procs = [_spawn(multi, "process", str(k), "2", str(port)) for k in range(2)]
+    logs += [_wait(p, log) for p, log in procs]
     return cfg, {n: checkpoint.run_dir(d, cfg) for n, d in
                  (("sharded", sharded), ("multi", multi), ("single", single))}, logs
 
