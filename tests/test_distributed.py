@@ -47,8 +47,7 @@ def _spawn(out, *args, devices=1):
     flags = "--xla_cpu_use_fusion_emitters=false"
     if devices > 1:
         flags += f" --xla_force_host_platform_device_count={devices}"
-    # Each child compiles into its own cache: with the shared one, three JAX processes at once on 2 cores
-    # hung (BlockUntilReady, no thread running) twice on 2026-12-15.
+    # Each child compiles into its own cache (no concurrent writers to one cache directory).
     env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS=flags, JAX_PLATFORMS="cpu",
                JAX_COMPILATION_CACHE_DIR=str(Path(out) / "xla_cache"))
     log = open(Path(out) / f"log{'_'.join(args)}.txt", "w")  # noqa: SIM115 (the child's stdout)
@@ -74,8 +73,9 @@ def runs(tmp_path_factory):
 
     sharded, multi, single = (tmp_path_factory.mktemp(n) for n in ("sharded", "multi", "single"))
     cfg = _cfg()
-    # One run at a time (the two processes of the multi-process run together, necessarily): with all three
-    # runs at once on 2 cores the in-process reference hung in XLA:CPU (see _spawn).
+    # One run at a time (the two processes of the multi-process run together, necessarily).
+    # KNOWN ISSUE (2026-12-15): under pytest this in-process reference hangs in its first chunk (BlockUntilReady,
+    # no thread running), alone or beside the children; the same call from `python -c` finished in 3 min.
     run.run_pipeline(cfg, str(single), progress=False)  # the single-device reference
     logs = [_wait(*_spawn(sharded, "sharded", devices=4))]
     port = _free_port()
