@@ -327,3 +327,17 @@ def build(settings: str = physics_settings.DEFAULT) -> tuple[DomainSpec, mjx.Mod
         notes="MJX model changes vs dm_control: see mjx_model_from_dm_control and docs/ENVIRONMENTS_JACO.md",
     )
     return spec, mjx.put_model(mj_model, device=jax.local_devices()[0])  # this process's device (multi-host)
+
+
+def render_model_and_kinematics(qpos_batch) -> tuple[mujoco.MjModel, mjx.Data]:
+    """The jaco MJX model (as mujoco.MjModel) and stacked mjx.Data [N] of the given qpos [N, nq], with the
+    kinematics by MuJoCo on the CPU (mj_forward + put_data): for rendering without compiling jaco's MJX
+    physics (minutes on CPU). Used by the renderer's test and its reference-image script."""
+    mj_model = mjx_model_from_dm_control(load_dm_control_model(maxhullvert=MAXHULLVERT))
+    datas = []
+    for qpos in qpos_batch:
+        d = mujoco.MjData(mj_model)
+        d.qpos[:] = qpos
+        mujoco.mj_forward(mj_model, d)
+        datas.append(mjx.put_data(mj_model, d))
+    return mj_model, jax.tree.map(lambda *x: jnp.stack(x), *datas)

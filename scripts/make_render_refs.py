@@ -85,20 +85,12 @@ def save_side_by_side(domain: str, scale: int = 3):
 
     refs = np.load(ASSETS / f"render_refs_{domain}.npz")
     if domain == "jaco":  # kinematics by MuJoCo on the CPU (jaco's MJX compile takes minutes there)
-        import mujoco
         from mujoco import mjx
 
         from envs import jaco
 
-        mj_model = jaco.mjx_model_from_dm_control(jaco.load_dm_control_model(maxhullvert=jaco.MAXHULLVERT))
+        mj_model, data = jaco.render_model_and_kinematics(refs["qpos"])
         render = make_renderer(mj_model, int(refs["camera"]))
-        datas = []
-        for qpos in refs["qpos"]:
-            d = mujoco.MjData(mj_model)
-            d.qpos[:] = qpos
-            mujoco.mj_forward(mj_model, d)
-            datas.append(mjx.put_data(mj_model, d))
-        data = jax.tree.map(lambda *x: jnp.stack(x), *datas)
         ours = np.asarray(jax.jit(jax.vmap(render, in_axes=(None, 0)))(mjx.put_model(mj_model), data))
     else:
         env = registry.make(registry.PRIMAL_TASKS[domain])

@@ -238,7 +238,6 @@ def test_rnd_pixels_double_steps_the_shared_encoder_and_the_critic_sees_the_upda
     k_sample, k_method, _, _, _ = jax.random.split(key, 5)
     raw = replay.sample(buf, k_sample, 16, 3, 0.99)
     enc = pipe.encoder_view(agent.encoder.params)
-    m = pipe.method
     params = {"predictor": mstate.predictor, "encoder": agent.encoder.params}
     # independent numpy-free recomputation of RND.forward on its own augmented, BatchNorm2d-ed input
     x = encoder_lib.random_shift(k_method, raw.obs).astype(jnp.float32)
@@ -262,7 +261,6 @@ def test_rnd_pixels_double_steps_the_shared_encoder_and_the_critic_sees_the_upda
     assert _max_diff(new_agent.encoder.params, twice) < 1e-6
     assert _max_diff(new_agent.encoder.params, once) > 1e-7
     assert _max_diff(new_m.target_encoder, mstate.target_encoder) == 0.0  # frozen
-    del m
 
 
 def test_proto_pixels_steps_the_encoder_with_proto_opt_and_soft_updates_encoder_target():

@@ -108,21 +108,13 @@ def test_pixel_env_frame_stack_across_resets():
 def _rendered_jaco():
     """Jaco: the MJX model's kinematics by MuJoCo on the CPU (mj_forward, then mjx.put_data), so only the
     renderer compiles here (jaco's MJX physics takes minutes to compile on CPU)."""
-    import mujoco
     from mujoco import mjx
 
     from envs import jaco
 
-    mj_model = jaco.mjx_model_from_dm_control(jaco.load_dm_control_model(maxhullvert=jaco.MAXHULLVERT))
     refs = dict(np.load(ASSETS / "render_refs_jaco.npz"))
+    mj_model, data = jaco.render_model_and_kinematics(refs["qpos"])
     render = make_renderer(mj_model, int(refs["camera"]))
-    datas = []
-    for qpos in refs["qpos"]:
-        d = mujoco.MjData(mj_model)
-        d.qpos[:] = qpos
-        mujoco.mj_forward(mj_model, d)
-        datas.append(mjx.put_data(mj_model, d))
-    data = jax.tree.map(lambda *x: jnp.stack(x), *datas)
     m = mjx.put_model(mj_model)
     rgb, seg = jax.jit(jax.vmap(render.with_segmentation, in_axes=(None, 0)))(m, data)
     return refs, np.asarray(rgb), np.asarray(seg)
