@@ -27,6 +27,7 @@ def bench(domain: str, batches, repeats: int, **options):
     env = registry.make(registry.PRIMAL_TASKS[domain])
     render = make_renderer(env.mj_model, CAMERAS[domain], 84, 84, **options)
     fn = jax.jit(jax.vmap(lambda d: render(env.mjx_model, d)))
+    rows = []
     for b in batches:
         data = batch_reset(env, jax.random.key(0), b).data
         t0 = time.perf_counter()
@@ -41,6 +42,8 @@ def bench(domain: str, batches, repeats: int, **options):
         print(f"{domain:10s} B={b:5d}  {t * 1e3:9.2f} ms/batch  {b / t:10.0f} frames/s  "
               f"(compile {compile_s:.1f} s, {len(render.scene.geoms)} geoms, {jax.devices()[0].platform})",
               flush=True)
+        rows.append(f"| {domain} | {b} | {compile_s:.1f} | {t * 1e3:.2f} | {b / t:,.0f} |")
+    return rows
 
 
 def main():
@@ -50,9 +53,18 @@ def main():
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--no-shadows", action="store_true")
     p.add_argument("--no-reflections", action="store_true")
+    p.add_argument("--out", default=None, help="also write the markdown table to this file")
     a = p.parse_args()
+    lines = [f"device: {jax.devices()[0].device_kind}; 84x84; shadows {not a.no_shadows}; "
+             f"reflections {not a.no_reflections}", "",
+             "| domain | batch | compile s | ms/batch | frames/s |", "|---|---|---|---|---|"]
     for domain in a.domains:
-        bench(domain, a.batches, a.repeats, shadows=not a.no_shadows, reflections=not a.no_reflections)
+        lines += bench(domain, a.batches, a.repeats, shadows=not a.no_shadows, reflections=not a.no_reflections)
+    table = "\n".join(lines)
+    print(table)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(table + "\n")
 
 
 if __name__ == "__main__":

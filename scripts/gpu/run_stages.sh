@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Runs benchmark stages on the GPU machine, each under its own time limit, logging to $OUT.
+#   bash scripts/gpu/run_stages.sh STAGE...      (stages are defined below; the tables print last)
+# Each stage's full log is $OUT/<stage>.log and its markdown table $OUT/<stage>.md.
+set -u
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+stage() {  # name, seconds, command...
+  local name=$1 limit=$2; shift 2
+  echo "=== $name (limit ${limit}s): $*" | tee -a "$OUT/summary.txt"
+  local t0=$SECONDS
+  timeout --signal=INT --kill-after=10 "$limit" "$@" --out "$OUT/$name.md" 2>&1 | tee "$OUT/$name.log"
+  echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
+}
+for s in "$@"; do
+  case $s in
+    envs_fast) stage envs_fast 200 python scripts/benchmark_envs.py --domains walker quadruped jaco --settings fast --batch-sizes 1 16 256 4096 --steps 50 --repeats 2 ;;
+    envs_dmc) stage envs_dmc 130 python scripts/benchmark_envs.py --domains walker quadruped --settings dmc --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
+    render) stage render 90 python scripts/benchmark_render.py ;;
+    pipe_1_10) stage pipe_1_10 170 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 10 ;;
+    pipe_100) stage pipe_100 200 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 --replay-capacity 200000 ;;
+    pipe_methods) stage pipe_methods 420 python scripts/benchmark_pipeline.py --domain walker --methods icm disagreement rnd apt proto smm diayn aps --seeds 10 ;;
+    pipe_pixels) stage pipe_pixels 240 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
+    *) echo "unknown stage $s" ;;
+  esac
+done
+echo; echo "##### tables"; cat "$OUT/summary.txt"
+for f in "$OUT"/*.md; do echo "--- $f"; cat "$f"; done
