@@ -12,6 +12,14 @@ stage() {  # name, seconds, command...
   timeout --signal=INT --kill-after=10 "$limit" "$@" --out "$OUT/$name.md" 2>&1 | tee "$OUT/$name.log"
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
+scratch() {  # domain, seconds: DDPG from scratch, 100k frames, 10 seeds x the domain's 4 tasks (all vmapped)
+  local name=scores_$1 limit=$2
+  echo "=== $name (limit ${limit}s)" | tee -a "$OUT/summary.txt"
+  local t0=$SECONDS
+  timeout --signal=INT --kill-after=10 "$limit" python scripts/finetune.py --domain "$1" --method none \
+    --snapshot 0 --num-seeds 10 --replay-capacity 100000 --out "$OUT/runs" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+  echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
+}
 for s in "$@"; do
   case $s in
     envs_fast) stage envs_fast 200 python scripts/benchmark_envs.py --domains walker quadruped jaco --settings fast --batch-sizes 1 16 256 4096 --steps 50 --repeats 2 ;;
@@ -21,6 +29,9 @@ for s in "$@"; do
     pipe_100) stage pipe_100 200 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 --replay-capacity 200000 ;;
     pipe_methods) stage pipe_methods 420 python scripts/benchmark_pipeline.py --domain walker --methods icm disagreement rnd apt proto smm diayn aps --seeds 10 ;;
     pipe_pixels) stage pipe_pixels 240 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
+    scores_walker) scratch walker 480 ;;
+    scores_quadruped) scratch quadruped 480 ;;
+    scores_jaco) scratch jaco 480 ;;
     *) echo "unknown stage $s" ;;
   esac
 done
