@@ -29,7 +29,7 @@ def bench(domain: str, batches, repeats: int, **options):
     fn = jax.jit(jax.vmap(lambda d: render(env.mjx_model, d)))
     rows = []
     for b in batches:
-        data = batch_reset(env, jax.random.key(0), b).data
+        data = jax.jit(lambda k, b=b: batch_reset(env, k, b).data)(jax.random.key(0))  # one compile, not op by op
         t0 = time.perf_counter()
         fn(data).block_until_ready()
         compile_s = time.perf_counter() - t0
