@@ -17,9 +17,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
+import sys
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from urlb_jax import xla_flags  # noqa: E402
+
+xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -18,6 +18,9 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from urlb_jax import xla_flags  # noqa: E402
+
+xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -10,17 +10,21 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from urlb_jax import xla_flags  # noqa: E402
 
-import jax
-import numpy as np
+xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
-from envs import registry
-from envs.base import batch_reset
-from envs.pixels import CAMERAS
-from envs.render import make_renderer
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from envs import registry  # noqa: E402
+from envs.base import batch_reset  # noqa: E402
+from envs.pixels import CAMERAS  # noqa: E402
+from envs.render import make_renderer  # noqa: E402
 
 
 def bench(domain: str, batches, repeats: int, **options):

@@ -75,7 +75,9 @@ def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.nd
 
 
 def save_side_by_side(domain: str, scale: int = 3):
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+    from urlb_jax import xla_flags
+
+    xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
     import jax
     import jax.numpy as jnp
     from PIL import Image

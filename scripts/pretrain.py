@@ -9,6 +9,9 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from urlb_jax import xla_flags  # noqa: E402
+
+xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 from urlb_jax import cli, run  # noqa: E402
 
 

@@ -23,6 +23,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from urlb_jax import xla_flags  # noqa: E402
+
+xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
 from urlb_jax import distributed  # noqa: E402
 

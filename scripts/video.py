@@ -18,7 +18,9 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+from urlb_jax import xla_flags  # noqa: E402
+
+xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -1,7 +1,9 @@
 import os
 
-# XLA:CPU's fusion emitters blow up on deep kinematic chains (jaco, depth 12): ../shared/MJX.md §3.2.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+from urlb_jax import xla_flags  # no jax computation yet
+
+# XLA:CPU's fusion emitters blow up on deep kinematic chains (jaco, depth 12): urlb_jax/xla_flags.py.
+xla_flags.set_defaults()
 os.environ.setdefault("MUJOCO_GL", "egl")
 # Compiled executables are cached on disk, so a test's subprocess (or a second CI step) reuses them.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "urlb_jax_xla"))
