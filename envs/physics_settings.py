@@ -28,7 +28,7 @@ class Options:
 
 _DMC = Options()
 _FAST = {
-    "walker": Options(iterations=10, ls_iterations=20),
+    "walker": Options(iterations=8, ls_iterations=5),
     "quadruped": Options(iterations=4, ls_iterations=8, prune_contacts=True),
     "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False),
 }

@@ -38,6 +38,12 @@ CANDIDATES = {
     "walker": {
         "dmc (Newton 100/50)": O(),
         "10/20": O(10, 20),
+        "10/10": O(10, 10),
+        "10/5": O(10, 5),
+        "10/3": O(10, 3),
+        "8/5": O(8, 5),
+        "6/5": O(6, 5),
+        "6/3": O(6, 3),
         "4/8": O(4, 8),
         "2/5": O(2, 5),
         "2/5, no eulerdamp": O(2, 5, eulerdamp=False),
@@ -48,6 +54,8 @@ CANDIDATES = {
         "4/8, 159 pairs": O(4, 8),
         "10/20, pruned": O(10, 20, prune_contacts=True),
         "4/8, pruned": O(4, 8, prune_contacts=True),
+        "4/4, pruned": O(4, 4, prune_contacts=True),
+        "4/2, pruned": O(4, 2, prune_contacts=True),
     },
 }
 
@@ -60,12 +68,23 @@ def _env_available(task: str) -> bool:
         return False
 
 
-def speed(domains, settings_list, batch_sizes, steps, repeats):
+def _speed_envs(domain, settings_list, candidates):
+    """(label, env) pairs: the named settings, then the CANDIDATES whose name contains one of `candidates`."""
+    task = envs.registry.PRIMAL_TASKS[domain]
+    pairs = [(s, envs.make(task, settings=s)) for s in settings_list]
+    if candidates:
+        module = __import__(f"envs.{domain}", fromlist=["build_from_options"])
+        for name, opts in CANDIDATES.get(domain, {}).items():
+            if any(c in name for c in candidates):
+                spec, mjx_model = module.build_from_options(opts, name)
+                pairs.append((name, Env(spec, envs.DOMAINS[domain][0], mjx_model)))
+    return pairs
+
+
+def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None):
     rows = []
     for domain in domains:
-        task = envs.registry.PRIMAL_TASKS[domain]
-        for settings in settings_list:
-            env = envs.make(task, settings=settings)
+        for settings, env in _speed_envs(domain, settings_list, candidates):
 
             @jax.jit
             def run(state, key):
@@ -152,7 +171,8 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--parity", action="store_true")
     p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--only", nargs="+", default=None, help="parity: candidates whose name contains one of these")
+    p.add_argument("--only", nargs="+", default=None,
+                   help="parity: candidates whose name contains one of these; speed: also time these candidates")
     p.add_argument("--out", default=None, help="also write the markdown table to this file")
     args = p.parse_args()
     device = jax.devices()[0]
@@ -163,7 +183,7 @@ def main():
     else:
         domains = args.domains or (["walker", "quadruped"] + (["jaco"] if _env_available("jaco_reach_top_left")
                                                               else []))
-        lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats)
+        lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only)
     text = "\n".join(header + lines)
     print(text)
     if args.out:

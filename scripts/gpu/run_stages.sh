@@ -22,8 +22,11 @@ scratch() {  # domain, seconds: DDPG from scratch, 100k frames, 10 seeds x the d
 }
 for s in "$@"; do
   case $s in
-    envs_fast) stage envs_fast 200 python scripts/benchmark_envs.py --domains walker quadruped jaco --settings fast --batch-sizes 1 16 256 4096 --steps 50 --repeats 2 ;;
-    envs_dmc) stage envs_dmc 130 python scripts/benchmark_envs.py --domains walker quadruped --settings dmc --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
+    # measured 2026-12-15 (H100): 16-25 s compile per batch size; walker 19-67 ms per step
+    envs_walker) stage envs_walker 200 python scripts/benchmark_envs.py --domains walker --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
+    envs_walker_candidates) stage envs_walker_candidates 150 python scripts/benchmark_envs.py --domains walker --settings fast --only 10/20 6/3 --batch-sizes 1 4096 --steps 20 --repeats 2 ;;
+    envs_quadruped) stage envs_quadruped 300 python scripts/benchmark_envs.py --domains quadruped --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
+    envs_jaco) stage envs_jaco 300 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
     render) stage render 90 python scripts/benchmark_render.py ;;
     pipe_1_10) stage pipe_1_10 170 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 10 ;;
     pipe_100) stage pipe_100 200 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 --replay-capacity 200000 ;;
