@@ -29,7 +29,7 @@ class Options:
 _DMC = Options()
 _FAST = {
     "walker": Options(iterations=8, ls_iterations=5),
-    "quadruped": Options(iterations=4, ls_iterations=8, prune_contacts=True),
+    "quadruped": Options(iterations=4, ls_iterations=4, prune_contacts=True),
     "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False),
 }
 
