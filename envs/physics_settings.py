@@ -1,8 +1,10 @@
 """Physics settings: dm_control's solver options ("dmc") or a faster MJX setting ("fast").
 
 MJX with dm_control's Newton 100/50 iterations is latency-bound on a GPU (../shared/MJX.md). "fast" lowers the
-solver iterations, per domain, to the cheapest values whose parity error against dm_control stayed small in
-`scripts/benchmark_envs.py --parity` (docs/ENVIRONMENTS.md has the table and the definition of "small"); quadruped under
+solver iterations, per domain, to the cheapest measured values whose parity rows against dm_control equal those of
+the more expensive settings to every digit shown by `scripts/benchmark_envs.py --parity` (docs/ENVIRONMENTS.md has
+the tables). The line-search count matters most: MJX runs all `ls_iterations` line-search steps under vmap (a scan
+of lax.cond), while the Newton loop can stop early. Quadruped under
 "fast" also prunes its contacts to toes + torso vs floor (envs/quadruped.py). eulerdamp stays on: it only
 matters with joint damping (walker, quadruped have some) and turning it off cost parity for no measurable speed
 on CPU.
