@@ -12,12 +12,15 @@ stage() {  # name, seconds, command...
   timeout --signal=INT --kill-after=10 "$limit" "$@" --out "$OUT/$name.md" 2>&1 | tee "$OUT/$name.log"
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
-scratch() {  # domain, seconds: DDPG from scratch, 100k frames, 10 seeds x the domain's 4 tasks (all vmapped)
-  local name=scores_$1 limit=$2
+scratch() {  # domain, seconds[, tasks...]: DDPG from scratch, 100k frames, 10 seeds x the tasks (all vmapped)
+  local domain=$1 limit=$2; shift 2
+  local name=scores_$domain${1:+_$(IFS=_; echo "$*")}
+  local tasks=(); [ $# -gt 0 ] && tasks=(--finetune-tasks "$@")
   echo "=== $name (limit ${limit}s)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
-  timeout --signal=INT --kill-after=10 "$limit" python scripts/finetune.py --domain "$1" --method none \
-    --snapshot 0 --num-seeds 10 --replay-capacity 100000 --out "$OUT/runs" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+  timeout --signal=INT --kill-after=10 "$limit" python scripts/finetune.py --domain "$domain" --method none \
+    --snapshot 0 --num-seeds 10 --replay-capacity 100000 "${tasks[@]}" --out "$OUT/runs_$name" 2>&1 \
+    | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
 for s in "$@"; do
@@ -32,9 +35,9 @@ for s in "$@"; do
     pipe_100) stage pipe_100 200 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 --replay-capacity 200000 ;;
     pipe_methods) stage pipe_methods 420 python scripts/benchmark_pipeline.py --domain walker --methods icm disagreement rnd apt proto smm diayn aps --seeds 10 ;;
     pipe_pixels) stage pipe_pixels 240 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
-    scores_walker) scratch walker 480 ;;
-    scores_quadruped) scratch quadruped 480 ;;
-    scores_jaco) scratch jaco 480 ;;
+    # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
+    # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
+    scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;
     *) echo "unknown stage $s" ;;
   esac
 done
