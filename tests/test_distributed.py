@@ -1,10 +1,10 @@
 """Learner batches over devices and processes (urlb_jax/distributed.py), and the resumable sweep.
 
-One module fixture runs, one after the other, (c) the single-device reference in this process, (a) the
-smoke pipeline with 3 seeds on 4 forced host devices (padded to 4 learners) and (b) the same run as two
-processes joined through jax.distributed (CPU collectives, 2 learners per process). Each is a separate
-compile. The device
-count is fixed when jax starts, so (a) and (b) are subprocesses: this file is also their entry point.
+One module fixture runs, one after the other, (c) the single-device reference, (a) the smoke pipeline
+with 3 seeds on 4 forced host devices (padded to 4 learners) and (b) the same run as two processes joined
+through jax.distributed (CPU collectives, 2 learners per process). Each is a separate compile. The device
+count is fixed when jax starts, so all three are subprocesses (this file is also their entry point); the
+pytest process itself only reads their files (and restores a snapshot).
 """
 import csv
 import dataclasses
@@ -24,6 +24,9 @@ pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 NUM_SEEDS = 3
+# The children's XLA:CPU intra-op pool (NPROC; default: the core count). More threads than the LAPACK
+# calls an init can have in flight at once (9 orthogonal-init QRs for the smoke agent).
+INTRA_OP_THREADS = 16
 
 
 def _cfg():
@@ -48,8 +51,11 @@ def _spawn(out, *args, devices=1):
     if devices > 1:
         flags += f" --xla_force_host_platform_device_count={devices}"
     # Each child compiles into its own cache (no concurrent writers to one cache directory).
+    # NPROC / OPENBLAS_NUM_THREADS: without them a batched init (several learners vmapped on a device)
+    # deadlocks on XLA:CPU with jaxlib 0.10.2 on this 2-core host; see KNOWN ISSUE in `runs`.
     env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS=flags, JAX_PLATFORMS="cpu",
-               JAX_COMPILATION_CACHE_DIR=str(Path(out) / "xla_cache"))
+               JAX_COMPILATION_CACHE_DIR=str(Path(out) / "xla_cache"),
+               NPROC=str(INTRA_OP_THREADS), OPENBLAS_NUM_THREADS="1")
     log = open(Path(out) / f"log{'_'.join(args)}.txt", "w")  # noqa: SIM115 (the child's stdout)
     proc = subprocess.Popen([sys.executable, __file__, str(out), *args], env=env, stdout=log,
                             stderr=subprocess.STDOUT)
@@ -69,14 +75,23 @@ def _wait(proc, log, timeout=900):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    from urlb_jax import checkpoint, run
+    from urlb_jax import checkpoint
 
     sharded, multi, single = (tmp_path_factory.mktemp(n) for n in ("sharded", "multi", "single"))
     cfg = _cfg()
     # One run at a time (the two processes of the multi-process run together, necessarily).
-    # KNOWN ISSUE (2026-12-15): under pytest this in-process reference hangs in its first chunk (BlockUntilReady,
-    # no thread running), alone or beside the children; the same call from `python -c` finished in 3 min.
-    run.run_pipeline(cfg, str(single), progress=False)  # the single-device reference
+    # KNOWN ISSUE (jaxlib 0.10.2, XLA:CPU): a batched init deadlocks. The orthogonal inits (LAPACK
+    # geqrf/orgqr custom calls, vmapped over learners) split their batch over XLA's intra-op pool
+    # (jax::ParallelBatchMap) and block until the pieces are done; when the calls themselves run on
+    # pool threads and fill the pool (2 threads on 2 cores), nothing is left to run the pieces: gdb
+    # shows every tf_XLAEigen thread in BlockingCounter::Wait, 0% CPU, the host in Layout.host's
+    # np.asarray. Not pytest's doing: the reference hung so in the pytest process (3 of 3, an earlier
+    # session) and as a plain child process, and init_pretrain of this config (3 seeds, one device)
+    # hung in 4 of 4 plain `python` runs. NPROC=16 (a bigger pool) with OPENBLAS_NUM_THREADS=1 ran 240
+    # such calls without a hang; NPROC=16 alone was 80x slower per call (OpenBLAS threads contending).
+    # The pool size is read when jax starts (conftest.py has started it in this process), so every
+    # run, the reference included, is a child process started with both (see _spawn).
+    _wait(*_spawn(single, "single"))  # the single-device reference
     logs = [_wait(*_spawn(sharded, "sharded", devices=4))]
     port = _free_port()
     procs = [_spawn(multi, "process", str(k), "2", str(port)) for k in range(2)]
@@ -126,7 +141,7 @@ def test_sharded_run_equals_single_device(runs):
     single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
     sharded = _read_csv(dirs["sharded"] / "finetune_4000" / "results.csv")
     assert len(single) == 3 * NUM_SEEDS * len(cfg.tasks)  # frames 0, 2000, 4000; phantoms dropped
-    key = lambda r: (r["task"], r["seed"], r["frame"])  # noqa: E731
+    key = lambda r: (r["task"], r["seed"], r["frame"])
     assert [key(r) for r in sharded] == [key(r) for r in single]
     assert all(np.isfinite(float(r["episode_reward"])) for r in sharded)
     a = _read_csv(dirs["sharded"] / "pretrain_metrics.csv")
@@ -135,12 +150,13 @@ def test_sharded_run_equals_single_device(runs):
     for x in _snapshot(dirs["sharded"], cfg).agent.actor_params["trunk"]["Dense_0"].values():
         assert x.shape[0] == NUM_SEEDS and np.all(np.isfinite(np.asarray(x)))
 
-    ref = first_chunk_arrays(cfg, dirs["single"])
+    ref = dict(np.load(dirs["single"].parents[2] / "first_chunk.npz"))
     got = dict(np.load(dirs["sharded"].parents[2] / "first_chunk.npz"))
+    assert ref.keys() == got.keys() and any(k.startswith("actor") for k in ref)
     assert got["action"].shape[0] == NUM_SEEDS  # the phantom learner is dropped
-    for k in ref:
+    for k, want in ref.items():
         if k.startswith("actor"):
-            np.testing.assert_allclose(got[k], ref[k], rtol=1e-6, atol=1e-6, err_msg=k)
+            np.testing.assert_allclose(got[k], want, rtol=1e-6, atol=1e-6, err_msg=k)
     n_random = cfg.ddpg.num_seed_frames // cfg.num_envs  # vector steps of uniform random actions
     np.testing.assert_array_equal(got["action"][:, :, 1:n_random + 1], ref["action"][:, :, 1:n_random + 1])
     np.testing.assert_allclose(got["obs"][:, :, :6], ref["obs"][:, :, :6], rtol=1e-3, atol=1e-3)
@@ -155,7 +171,7 @@ def test_two_processes_write_their_own_rows_and_merge(runs):
     assert {r["seed"] for r in parts[0]} == {"1", "2"} and {r["seed"] for r in parts[1]} == {"3"}
     merged = _read_csv(ft / "results.csv")
     single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
-    key = lambda r: (r["task"], r["seed"], r["frame"])  # noqa: E731 (values: see the sharded test)
+    key = lambda r: (r["task"], r["seed"], r["frame"])  # (values: see the sharded test)
     assert sorted(map(key, merged)) == sorted(map(key, single))
     assert sorted(map(key, merged)) == sorted(map(key, parts[0] + parts[1]))
     assert len(_read_csv(d / "pretrain_metrics.csv")) == 2 * NUM_SEEDS
@@ -188,7 +204,7 @@ def test_sweep_skips_finished_runs_and_resumes_the_rest(runs, tmp_path, monkeypa
         for f in (2000, 4000):
             (d / "snapshots" / str(f)).mkdir(parents=True)
             last = c.finetune_frames if (c.method, f) != ("rnd", 4000) else 2000
-            rows = [dict(task=t, seed=c.seed + s, frame=fr, episode_reward=1.0)
+            rows = [{"task": t, "seed": c.seed + s, "frame": fr, "episode_reward": 1.0}
                     for fr in (0, 2000, last) for t in c.tasks for s in range(c.num_seeds)]
             path = d / f"finetune_{f}" / "results.csv"
             path.parent.mkdir(parents=True)
@@ -219,12 +235,14 @@ def _worker(out, mode, *args):
 
     from urlb_jax import run
 
-    if mode == "sharded":
+    if mode == "single":
+        assert jax.process_count() == 1 and jax.device_count() == 1
+    elif mode == "sharded":
         assert jax.device_count() == 4
     else:
         assert jax.process_count() == 2 and jax.device_count() == 2
     run.run_pipeline(_cfg(), out, progress=False)
-    if mode == "sharded":
+    if mode in ("single", "sharded"):
         first_chunk_arrays(_cfg(), out)
 
 

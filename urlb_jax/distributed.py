@@ -235,28 +235,77 @@ def _local_block(x) -> np.ndarray:
 # ---------------------------------------------------------------------------- files
 def save_snapshot(layout: Layout, directory: Path, frames: int, snapshot: Any, cfg) -> None:
     """One process: the usual `snapshots/<frames>`. Several: each writes its own learners to
-    `snapshots/<frames>.p<k>`; after a barrier process 0 merges them into `snapshots/<frames>`."""
+    `snapshots/<frames>.p<k>/` (plain numpy, `leaves.npz`); after a barrier process 0 merges them
+    into `snapshots/<frames>` (orbax, as with one process) and removes the parts.
+
+    The parts are not orbax checkpoints: orbax's checkpointer is collective in a multi-process job
+    (barriers over every process, the directory made by process 0 only), so process 1's save of its
+    own part failed (FileNotFoundError in its temp directory); with process-local options it wrote
+    no array data (orbax stores numpy arrays as replicated, written by process 0)."""
     local = layout.local(snapshot)
     if not layout.multiprocess:
         checkpoint.save_snapshot(directory, frames, local, cfg)
         return
-    part = Path(directory) / "snapshots" / f"{frames}.p{jax.process_index()}"
-    checkpoint._save_tree(part, local, extra_json={"learners": layout.local_ids.tolist()})
+    _save_part(Path(directory) / "snapshots" / f"{frames}.p{jax.process_index()}", local,
+               layout.local_ids.tolist())
     multihost_utils.sync_global_devices(f"snapshot {directory} {frames}")
     if jax.process_index() == 0:
         parts = sorted((Path(directory) / "snapshots").glob(f"{frames}.p*"),
                        key=lambda p: int(p.name.rsplit(".p", 1)[1]))
         trees, ids = [], []
         for p in parts:
-            learners = json.loads((p / "progress.json").read_text())["learners"]
-            like = _rows_like(snapshot, len(learners))
-            trees.append(checkpoint._restore_tree(p, like))
+            learners, tree = _load_part(p, snapshot)
+            trees.append(tree)
             ids += learners
         assert ids == list(range(layout.num_learners)), ids
         full = jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
-        checkpoint.save_snapshot(directory, frames, full, cfg)
+        with _orbax_on_this_process_only():
+            checkpoint.save_snapshot(directory, frames, full, cfg)
         for p in parts:
             shutil.rmtree(p)
+
+
+def _save_part(path: Path, tree: Any, learners: list[int]) -> None:
+    tmp = path.parent / f".tmp-{path.name}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    np.savez(tmp / "leaves.npz", **{f"leaf_{i:05d}": np.asarray(x)
+                                    for i, x in enumerate(jax.tree.leaves(tree))})
+    (tmp / "progress.json").write_text(json.dumps({"learners": learners}))
+    if path.exists():
+        shutil.rmtree(path)
+    os.replace(tmp, path)
+
+
+def _load_part(path: Path, like: Any) -> tuple[list[int], Any]:
+    """(learners, tree) of a part, shaped like `like` with len(learners) rows."""
+    learners = json.loads((path / "progress.json").read_text())["learners"]
+    leaves, treedef = jax.tree.flatten(_rows_like(like, len(learners)))
+    with np.load(path / "leaves.npz") as data:
+        out = [data[f"leaf_{i:05d}"] for i in range(len(leaves))]
+    # npz keeps numpy dtypes only; others (e.g. bfloat16) come back as raw bytes of the same size
+    out = [x if x.dtype == s.dtype else x.view(s.dtype) for x, s in zip(out, leaves, strict=True)]
+    assert all(x.shape == s.shape for x, s in zip(out, leaves, strict=True)), path
+    return learners, jax.tree.unflatten(treedef, out)
+
+
+class _orbax_on_this_process_only:
+    """Within: urlb_jax.checkpoint's orbax checkpointer involves only this process (no barriers over
+    the others, this process as primary host), for a file that one process writes while the others
+    go on. (The proper fix is a checkpointer argument in urlb_jax/checkpoint.py.)"""
+
+    def __enter__(self):
+        import orbax.checkpoint as ocp
+
+        me = jax.process_index()
+        mp = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+        self._original = checkpoint._checkpointer
+        checkpoint._checkpointer = lambda: ocp.Checkpointer(
+            ocp.StandardCheckpointHandler(multiprocessing_options=mp), multiprocessing_options=mp)
+
+    def __exit__(self, *exc):
+        checkpoint._checkpointer = self._original
 
 
 def _rows_like(tree: Any, n: int) -> Any:
