@@ -62,7 +62,7 @@ def _spawn(out, *args, devices=1):
     return proc, log.name
 
 
-def _wait(proc, log, timeout=900):
+def _wait(proc, log, timeout=1800):  # the two-process run took 10.3 min on 2 idle cores
     try:
         rc = proc.wait(timeout=timeout)
     except subprocess.TimeoutExpired:
