@@ -47,9 +47,11 @@ def _free_port() -> int:
 
 
 def _spawn(out, *args, devices=1):
-    flags = "--xla_cpu_use_fusion_emitters=false"
+    from urlb_jax import xla_flags
+
+    flags = xla_flags.default_flags()  # the CPU fusion flag where this jaxlib knows it
     if devices > 1:
-        flags += f" --xla_force_host_platform_device_count={devices}"
+        flags = f"{flags} --xla_force_host_platform_device_count={devices}".strip()
     # Each child compiles into its own cache (no concurrent writers to one cache directory).
     # NPROC / OPENBLAS_NUM_THREADS: without them a batched init (several learners vmapped on a device)
     # deadlocks on XLA:CPU with jaxlib 0.10.2 on this 2-core host; see KNOWN ISSUE in `runs`.

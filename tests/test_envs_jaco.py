@@ -1,6 +1,6 @@
 """Jaco reach (envs/jaco.py) against URLB's dm_control composer task (SPEC §1.5, docs/ENVIRONMENTS_JACO.md).
 
-CPU; tests/conftest.py sets XLA_FLAGS=--xla_cpu_use_fusion_emitters=false (jaco's depth-12 chain).
+CPU; tests/conftest.py sets XLA_FLAGS=--xla_cpu_use_fusion_emitters=false (jaco's depth-12 chain) where jaxlib knows it.
 Every jitted function is built once (module fixtures) and vmapped over all starts.
 """
 import jax
