@@ -15,6 +15,7 @@ steps (mean and max over episodes), max |reward error| over all steps, and ms pe
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import datetime
 import os
 import sys
@@ -81,35 +82,53 @@ def _speed_envs(domain, settings_list, candidates):
     return pairs
 
 
-def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None):
+def _rollout_fn(env, steps):
+    """jit(scan of `steps` batched env steps under uniform random actions) -> (state, summed reward)."""
+    @jax.jit
+    def run(state, key):
+        def body(state, k):
+            a = jax.random.uniform(k, (state.obs.shape[0], env.action_size), minval=-1, maxval=1)
+            state = jax.vmap(env.step)(state, a)
+            return state, state.reward
+        state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return state, rewards.sum()
+    return run
+
+
+def _compile_job(job, steps):
+    """Lower and compile one (env, batch) rollout; returns (compiled, initial state, compile seconds)."""
+    domain, settings, env, batch = job
+    t0 = time.perf_counter()
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
+    compiled = _rollout_fn(env, steps).lower(state, jax.random.key(1)).compile()
+    jax.block_until_ready(state)
+    return compiled, state, time.perf_counter() - t0
+
+
+def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, compile_workers=1):
+    """Compile every (domain, settings, batch) first, `compile_workers` at a time (XLA compiles outside the GIL,
+    so on a many-core host this overlaps the compiles; each one's reported seconds then include the contention),
+    then time them one after another so that no two timings share the device."""
+    jobs = [(d, s, env, b) for d in domains for s, env in _speed_envs(d, settings_list, candidates)
+            for b in batch_sizes]
+    t_all = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(max(1, compile_workers)) as pool:
+        built = list(pool.map(lambda j: _compile_job(j, steps), jobs))
+    print(f"compiled {len(jobs)} rollouts in {time.perf_counter() - t_all:.1f}s wall "
+          f"({compile_workers} at a time)", flush=True)
     rows = []
-    for domain in domains:
-        for settings, env in _speed_envs(domain, settings_list, candidates):
-
-            @jax.jit
-            def run(state, key):
-                def body(state, k):
-                    a = jax.random.uniform(k, (state.obs.shape[0], env.action_size), minval=-1, maxval=1)
-                    state = jax.vmap(env.step)(state, a)
-                    return state, state.reward
-                state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
-                return state, rewards.sum()
-
-            for batch in batch_sizes:
-                state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
-                t0 = time.perf_counter()
-                compiled = run.lower(state, jax.random.key(1)).compile()
-                compile_s = time.perf_counter() - t0
-                jax.block_until_ready(compiled(state, jax.random.key(1)))
-                best = float("inf")
-                for r in range(repeats):
-                    t0 = time.perf_counter()
-                    jax.block_until_ready(compiled(state, jax.random.key(2 + r)))
-                    best = min(best, time.perf_counter() - t0)
-                ms = 1e3 * best / steps
-                rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
-                print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
-    lines = ["| domain | settings | batch | compile s | ms/step | env-steps/s |", "|---|---|---|---|---|---|"]
+    for (domain, settings, _, batch), (compiled, state, compile_s) in zip(jobs, built):
+        jax.block_until_ready(compiled(state, jax.random.key(1)))
+        best = float("inf")
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(state, jax.random.key(2 + r)))
+            best = min(best, time.perf_counter() - t0)
+        ms = 1e3 * best / steps
+        rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
+        print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
+    lines = [f"<!-- compile s: reset + rollout, {compile_workers} compiling at a time -->",
+             "| domain | settings | batch | compile s | ms/step | env-steps/s |", "|---|---|---|---|---|---|"]
     lines += [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} |" for d, s, b, c, m, n in rows]
     return lines
 
@@ -173,6 +192,8 @@ def main():
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--only", nargs="+", default=None,
                    help="parity: candidates whose name contains one of these; speed: also time these candidates")
+    p.add_argument("--compile-workers", type=int, default=1,
+                   help="speed: compile this many configurations at once (threads) before timing any")
     p.add_argument("--out", default=None, help="also write the markdown table to this file")
     args = p.parse_args()
     device = jax.devices()[0]
@@ -183,7 +204,8 @@ def main():
     else:
         domains = args.domains or (["walker", "quadruped"] + (["jaco"] if _env_available("jaco_reach_top_left")
                                                               else []))
-        lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only)
+        lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only,
+                      args.compile_workers)
     text = "\n".join(header + lines)
     print(text)
     if args.out:

@@ -25,15 +25,14 @@ scratch() {  # domain, seconds[, tasks...]: DDPG from scratch, 100k frames, 10 s
 }
 for s in "$@"; do
   case $s in
-    # measured 2026-12-15 (H100): 16-25 s compile per batch size; walker 19-67 ms per step
-    envs_walker) stage envs_walker 200 python scripts/benchmark_envs.py --domains walker --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
-    envs_walker_candidates) stage envs_walker_candidates 150 python scripts/benchmark_envs.py --domains walker --settings fast --only 10/20 6/3 --batch-sizes 1 4096 --steps 20 --repeats 2 ;;
-    envs_quadruped) stage envs_quadruped 300 python scripts/benchmark_envs.py --domains quadruped --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
-    envs_jaco) stage envs_jaco 300 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 ;;
-    render) stage render 90 python scripts/benchmark_render.py ;;
-    pipe_1_10) stage pipe_1_10 170 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 10 ;;
-    pipe_100) stage pipe_100 200 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 --replay-capacity 200000 ;;
-    pipe_methods) stage pipe_methods 420 python scripts/benchmark_pipeline.py --domain walker --methods icm disagreement rnd apt proto smm diayn aps --seeds 10 ;;
+    # Each stage compiles all its configurations first, W at a time (threads), then times them one by one.
+    # 2026-12-15 (H100), one compile at a time: 16-25 s per batch size; walker 19-67 ms per step.
+    envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
+    envs_quadruped) stage envs_quadruped 200 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
+    envs_jaco) stage envs_jaco 160 python scripts/benchmark_envs.py --domains jaco --settings dmc fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
+    render) stage render 80 python scripts/benchmark_render.py ;;
+    pipe_methods) stage pipe_methods 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt proto smm diayn aps --seeds 10 --compile-workers 9 ;;
+    pipe_seeds) stage pipe_seeds 300 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --compile-workers 2 ;;
     pipe_pixels) stage pipe_pixels 240 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
