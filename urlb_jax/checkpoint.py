@@ -48,24 +48,42 @@ def read_config(directory: Path) -> PipelineConfig:
     return config_from_json(path.read_text())
 
 
-def _checkpointer() -> ocp.Checkpointer:
+def _checkpointer(process_local: bool = False) -> ocp.Checkpointer:
     """A synchronous orbax checkpointer: nothing runs in background threads after a save returns.
     (StandardCheckpointer is asynchronous; on XLA:CPU, processes that had used it were seen to hang
-    later in unrelated jax calls, so this code does not use it.)"""
-    return ocp.Checkpointer(ocp.StandardCheckpointHandler())
+    later in unrelated jax calls, so this code does not use it.)
+
+    `process_local`: in a multi-process job, involve only this process (no barriers over the others,
+    this process as primary host), for a file that one process writes while the others go on. Only
+    for arrays this process holds in full (numpy): orbax writes no data for a non-primary host's
+    replicated arrays, so it is no way for each process to save its own part."""
+    if not process_local:
+        return ocp.Checkpointer(ocp.StandardCheckpointHandler())
+    me = jax.process_index()
+    mp = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    return ocp.Checkpointer(ocp.StandardCheckpointHandler(multiprocessing_options=mp),
+                            multiprocessing_options=mp)
 
 
-def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
+def _save_tree(path: Path, tree: Any, extra_json: dict | None = None,
+               process_local: bool = False) -> None:
     """Writes `tree` (and optionally progress.json) into a temp dir, then renames it into place."""
     path = Path(path).absolute()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".tmp-{path.name}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    _checkpointer().save(tmp / "tree", args=ocp.args.StandardSave(_flat_payload(tree)))
+    _checkpointer(process_local).save(tmp / "tree", args=ocp.args.StandardSave(_flat_payload(tree)))
     if extra_json is not None:
         (tmp / "progress.json").write_text(json.dumps(extra_json))
-    if path.exists():  # replace an older version only once the new one is complete
+    replace_dir(tmp, path)
+
+
+def replace_dir(tmp: Path, path: Path) -> None:
+    """Renames the complete directory `tmp` to `path`. An older `path` is moved aside to
+    `.old-<name>` first and removed last, so a kill at any point leaves `path` or, between the two
+    renames, `.old-<name>` complete (`current_dir` picks it)."""
+    if path.exists():
         old = path.parent / f".old-{path.name}"
         if old.exists():
             shutil.rmtree(old)
@@ -76,6 +94,13 @@ def _save_tree(path: Path, tree: Any, extra_json: dict | None = None) -> None:
         os.replace(tmp, path)
 
 
+def current_dir(path: Path) -> Path:
+    """`path`, or the older version `replace_dir` had moved aside when it was killed mid-way."""
+    path = Path(path)
+    old = path.parent / f".old-{path.name}"
+    return old if not path.exists() and old.exists() else path
+
+
 def _flat_payload(tree: Any) -> dict:
     """Leaves by flat index, zero-size leaves left out (orbax cannot store them; e.g. skill_dim 0)."""
     leaves = jax.tree.leaves(tree)
@@ -84,14 +109,14 @@ def _flat_payload(tree: Any) -> dict:
     return payload
 
 
-def _restore_tree(path: Path, like: Any) -> Any:
+def _restore_tree(path: Path, like: Any, process_local: bool = False) -> Any:
     """Restores into the structure of `like` (arrays or ShapeDtypeStructs)."""
     leaves, treedef = jax.tree.flatten(like)
-    spec = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)  # noqa: E731
+    spec = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)
     abstract = {f"leaf_{i:05d}": spec(x) for i, x in enumerate(leaves) if np.prod(np.shape(x)) > 0}
     abstract["num_leaves"] = jax.ShapeDtypeStruct((), np.asarray(0).dtype)
-    payload = _checkpointer().restore(Path(path).absolute() / "tree",
-                                      args=ocp.args.StandardRestore(abstract))
+    payload = _checkpointer(process_local).restore(Path(path).absolute() / "tree",
+                                                   args=ocp.args.StandardRestore(abstract))
     if int(payload["num_leaves"]) != len(leaves):
         raise ValueError(f"{path} holds {int(payload['num_leaves'])} arrays, this config's state has "
                          f"{len(leaves)}: it was written by a different method or network")
@@ -101,10 +126,11 @@ def _restore_tree(path: Path, like: Any) -> Any:
     return jax.tree.unflatten(treedef, out)
 
 
-def save_snapshot(directory: Path, frames: int, snapshot: Any, cfg: PipelineConfig) -> Path:
+def save_snapshot(directory: Path, frames: int, snapshot: Any, cfg: PipelineConfig,
+                  process_local: bool = False) -> Path:
     write_config(directory, cfg)
     path = Path(directory) / "snapshots" / str(frames)
-    _save_tree(path, snapshot)
+    _save_tree(path, snapshot, process_local=process_local)
     return path
 
 
@@ -113,7 +139,8 @@ def available_snapshots(directory: Path) -> list[int]:
     return sorted(int(p.name) for p in d.iterdir() if p.name.isdigit()) if d.exists() else []
 
 
-def load_snapshot(directory: Path, frames: int, like: Any, cfg: PipelineConfig) -> Any:
+def load_snapshot(directory: Path, frames: int, like: Any, cfg: PipelineConfig,
+                  process_local: bool = False) -> Any:
     """Restores the snapshot at `frames` shaped like `like`; a missing or mismatched one raises."""
     directory = Path(directory)
     saved_cfg = read_config(directory)
@@ -123,20 +150,21 @@ def load_snapshot(directory: Path, frames: int, like: Any, cfg: PipelineConfig) 
         raise FileNotFoundError(
             f"no snapshot at {frames} frames in {directory}; available: {available_snapshots(directory)}")
     try:
-        return _restore_tree(path, like)
+        return _restore_tree(path, like, process_local)
     except Exception as e:  # shapes or structure differ from this config's agent
         raise ValueError(f"snapshot {path} does not match this config's agent: {e}") from e
 
 
-def save_checkpoint(path: Path, state: Any, progress: dict) -> None:
+def save_checkpoint(path: Path, state: Any, progress: dict, process_local: bool = False) -> None:
     """The whole learner state and the host-side progress (next chunk, logs so far), in one atomic
     directory rename so the two always agree."""
-    _save_tree(Path(path), state, extra_json=progress)
+    _save_tree(Path(path), state, extra_json=progress, process_local=process_local)
 
 
-def load_checkpoint(path: Path, like: Any) -> tuple[Any, dict] | None:
-    path = Path(path)
+def load_checkpoint(path: Path, like: Any, process_local: bool = False) -> tuple[Any, dict] | None:
+    """(state, progress) of the checkpoint at `path`, or None if there is none."""
+    path = current_dir(path)
     if not (path / "progress.json").exists():
         return None
     progress = json.loads((path / "progress.json").read_text())
-    return _restore_tree(path, like), progress
+    return _restore_tree(path, like, process_local), progress

@@ -21,6 +21,7 @@ import os
 import re
 import shutil
 import sys
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -259,53 +260,87 @@ def save_snapshot(layout: Layout, directory: Path, frames: int, snapshot: Any, c
             ids += learners
         assert ids == list(range(layout.num_learners)), ids
         full = jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
-        with _orbax_on_this_process_only():
-            checkpoint.save_snapshot(directory, frames, full, cfg)
+        checkpoint.save_snapshot(directory, frames, full, cfg, process_local=True)
         for p in parts:
             shutil.rmtree(p)
 
 
-def _save_part(path: Path, tree: Any, learners: list[int]) -> None:
+def save_checkpoint(layout: Layout, path: Path, state: Any, progress: dict) -> None:
+    """This process's learners (`layout.local(...)` of the learner state) and the progress dict:
+    one process, `checkpoint.save_checkpoint`; several, a part (as for snapshots) at `path`, which
+    `layout.file` has made per-process."""
+    if not layout.multiprocess:
+        checkpoint.save_checkpoint(path, state, progress)
+        return
+    _save_part(Path(path), state, layout.local_ids.tolist(), progress)
+
+
+def load_checkpoint(layout: Layout, path: Path, like: Any) -> tuple[Any, dict] | None:
+    """(state, progress) as `save_checkpoint` wrote them, shaped like `like`
+    (`layout.local_like(...)`), or None. With several processes, None on every process unless all
+    have a checkpoint of the same step (a kill between two processes' saves restarts the phase)."""
+    if not layout.multiprocess:
+        return checkpoint.load_checkpoint(path, like)
+    path = checkpoint.current_dir(path)
+    found = None
+    if (path / "progress.json").exists():
+        meta, state = _read_part(path, like)
+        if meta["learners"] != layout.local_ids.tolist():
+            raise ValueError(f"{path} holds learners {meta['learners']}, this process has "
+                             f"{layout.local_ids.tolist()}: resume with the same process and "
+                             "device count")
+        found = state, meta["progress"]
+    steps = multihost_utils.process_allgather(np.int32(_step_id(found)))
+    if len(set(np.asarray(steps).ravel().tolist())) > 1:
+        layout.log(f"the processes' checkpoints {path.name} are of different steps: restarting")
+        return None
+    return found
+
+
+def _step_id(found: tuple[Any, dict] | None) -> int:
+    """A number for the step of a checkpoint (its integer progress entries), -1 for none."""
+    if found is None:
+        return -1
+    ints = {k: v for k, v in found[1].items() if isinstance(v, int)}
+    return zlib.crc32(json.dumps(ints, sort_keys=True).encode()) & 0x7FFFFFFF
+
+
+def _save_part(path: Path, tree: Any, learners: list[int], progress: dict | None = None) -> None:
+    """A tree of numpy-compatible leaves as `leaves.npz`, with `progress.json` (the learners and
+    `progress`), written into a temp dir and renamed into place (`checkpoint.replace_dir`)."""
+    path = Path(path).absolute()
     tmp = path.parent / f".tmp-{path.name}"
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     np.savez(tmp / "leaves.npz", **{f"leaf_{i:05d}": np.asarray(x)
                                     for i, x in enumerate(jax.tree.leaves(tree))})
-    (tmp / "progress.json").write_text(json.dumps({"learners": learners}))
-    if path.exists():
-        shutil.rmtree(path)
-    os.replace(tmp, path)
+    meta = {"learners": learners} if progress is None else {"learners": learners, "progress": progress}
+    (tmp / "progress.json").write_text(json.dumps(meta))
+    checkpoint.replace_dir(tmp, path)
 
 
 def _load_part(path: Path, like: Any) -> tuple[list[int], Any]:
-    """(learners, tree) of a part, shaped like `like` with len(learners) rows."""
+    """(learners, tree) of a snapshot part, shaped like `like` with len(learners) rows."""
     learners = json.loads((path / "progress.json").read_text())["learners"]
-    leaves, treedef = jax.tree.flatten(_rows_like(like, len(learners)))
+    return learners, _read_part(path, _rows_like(like, len(learners)))[1]
+
+
+def _read_part(path: Path, like: Any) -> tuple[dict, Any]:
+    """(progress.json, tree) of a part, the tree shaped exactly like `like`."""
+    meta = json.loads((path / "progress.json").read_text())
+    leaves, treedef = jax.tree.flatten(like)
     with np.load(path / "leaves.npz") as data:
+        if len(data.files) != len(leaves):
+            raise ValueError(f"{path} holds {len(data.files)} arrays, this state has {len(leaves)}: "
+                             "it was written by a different method or network")
         out = [data[f"leaf_{i:05d}"] for i in range(len(leaves))]
     # npz keeps numpy dtypes only; others (e.g. bfloat16) come back as raw bytes of the same size
     out = [x if x.dtype == s.dtype else x.view(s.dtype) for x, s in zip(out, leaves, strict=True)]
-    assert all(x.shape == s.shape for x, s in zip(out, leaves, strict=True)), path
-    return learners, jax.tree.unflatten(treedef, out)
-
-
-class _orbax_on_this_process_only:
-    """Within: urlb_jax.checkpoint's orbax checkpointer involves only this process (no barriers over
-    the others, this process as primary host), for a file that one process writes while the others
-    go on. (The proper fix is a checkpointer argument in urlb_jax/checkpoint.py.)"""
-
-    def __enter__(self):
-        import orbax.checkpoint as ocp
-
-        me = jax.process_index()
-        mp = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
-        self._original = checkpoint._checkpointer
-        checkpoint._checkpointer = lambda: ocp.Checkpointer(
-            ocp.StandardCheckpointHandler(multiprocessing_options=mp), multiprocessing_options=mp)
-
-    def __exit__(self, *exc):
-        checkpoint._checkpointer = self._original
+    for i, (x, s) in enumerate(zip(out, leaves, strict=True)):
+        if x.shape != s.shape:
+            raise ValueError(f"{path}: array {i} has shape {x.shape}, this state's is {s.shape}")
+    return meta, jax.tree.unflatten(treedef, out)
 
 
 def _rows_like(tree: Any, n: int) -> Any:

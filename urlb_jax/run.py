@@ -10,8 +10,8 @@ import csv
 import functools
 import io
 import time
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -84,7 +84,7 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
     start, rows = 0, []
     ckpt_dir = layout.file(directory / "checkpoints" / "pretrain")  # distributed: per process
     if cfg.checkpoint_every_chunks:
-        restored = checkpoint.load_checkpoint(ckpt_dir, layout.local_like(ls))
+        restored = distributed.load_checkpoint(layout, ckpt_dir, layout.local_like(ls))  # distributed
         if restored is not None:
             ls, prog = restored
             ls = layout.from_local(ls)  # distributed
@@ -104,7 +104,8 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
             distributed.save_snapshot(layout, directory, frames, snap, cfg)
         _write_rows(layout.file(directory / "pretrain_metrics.csv"), rows)
         if cfg.checkpoint_every_chunks and (c + 1) % cfg.checkpoint_every_chunks == 0:
-            checkpoint.save_checkpoint(ckpt_dir, layout.local(ls), {"next_chunk": c + 1, "rows": rows})
+            distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls),  # distributed
+                                        {"next_chunk": c + 1, "rows": rows})
         bar.update(cfg.pretrain_chunk_frames)
         bar.set_postfix(fps=f"{(c + 1 - start) * cfg.pretrain_chunk_frames * cfg.num_seeds / (time.perf_counter() - t0):.0f}",
                         intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
@@ -141,8 +142,8 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     else:
         ls = fns.init_scratch(task_ids, keys)
     method_name = "random_init" if not snapshot_frames else cfg.method
-    fixed = dict(obs_type=cfg.obs_type, domain=cfg.domain, method=method_name,
-                 pretrain_frames=snapshot_frames)
+    fixed = {"obs_type": cfg.obs_type, "domain": cfg.domain, "method": method_name,
+             "pretrain_frames": snapshot_frames}
     seed_ids = [cfg.seed + int(s) for s in seeds]
     task_names = [tasks[i % len(tasks)] for i in range(len(seeds))]
 
@@ -157,7 +158,7 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     n_blocks = cfg.finetune_frames // cfg.eval_every_frames
     block_fn = fns.finetune_block
     start, results, metric_rows = 0, [], []
-    restored = (checkpoint.load_checkpoint(ckpt_dir, layout.local_like(ls))  # distributed
+    restored = (distributed.load_checkpoint(layout, ckpt_dir, layout.local_like(ls))  # distributed
                 if cfg.checkpoint_every_chunks else None)
     if restored is not None:
         ls, prog = restored
@@ -180,8 +181,9 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
         _write_rows(layout.file(out / "results.csv"), results)  # distributed: per-process files
         _write_rows(layout.file(out / "metrics.csv"), metric_rows)
         if cfg.checkpoint_every_chunks and (b + 1) % cfg.checkpoint_every_chunks == 0:
-            checkpoint.save_checkpoint(ckpt_dir, layout.local(ls), {"next_block": b + 1,
-                                       "results": results, "metrics": metric_rows})
+            distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls),  # distributed
+                                        {"next_block": b + 1, "results": results,
+                                         "metrics": metric_rows})
         bar.update(cfg.eval_every_frames)
         bar.set_postfix(fps=f"{(b + 1 - start) * cfg.eval_every_frames * len(seeds) / (time.perf_counter() - t0):.0f}",
                         eval=f"{float(np.mean(returns)):.1f}")
