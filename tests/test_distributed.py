@@ -2,13 +2,15 @@
 
 One module fixture runs, one after the other, (c) the single-device reference, (a) the smoke pipeline
 with 3 seeds on 4 forced host devices (padded to 4 learners) and (b) the same run as two processes joined
-through jax.distributed (CPU collectives, 2 learners per process). Each is a separate compile. The device
+through jax.distributed (CPU collectives, 2 learners per process), killed and resumed from its
+per-process checkpoints twice (in pre-training, then in fine-tuning). Each is a separate compile. The device
 count is fixed when jax starts, so all three are subprocesses (this file is also their entry point); the
 pytest process itself only reads their files (and restores a snapshot).
 """
 import csv
 import dataclasses
 import importlib.util
+import json
 import os
 import socket
 import subprocess
@@ -27,6 +29,7 @@ NUM_SEEDS = 3
 # The children's XLA:CPU intra-op pool (NPROC; default: the core count). More threads than the LAPACK
 # calls an init can have in flight at once (9 orthogonal-init QRs for the smoke agent).
 INTRA_OP_THREADS = 16
+STAGES = ("killed", "resumed", "done")  # the two-process run's launches (_multi_process_stage)
 
 
 def _cfg():
@@ -95,9 +98,10 @@ def runs(tmp_path_factory):
     # run, the reference included, is a child process started with both (see _spawn).
     _wait(*_spawn(single, "single"))  # the single-device reference
     logs = [_wait(*_spawn(sharded, "sharded", devices=4))]
-    port = _free_port()
-    procs = [_spawn(multi, "process", str(k), "2", str(port)) for k in range(2)]
-    logs += [_wait(p, log) for p, log in procs]
+    for stage in STAGES:  # each stage two fresh processes, resuming the stage before
+        port = _free_port()
+        procs = [_spawn(multi, "process", str(k), "2", str(port), stage) for k in range(2)]
+        logs += [_wait(p, log) for p, log in procs]
     return cfg, {n: checkpoint.run_dir(d, cfg) for n, d in
                  (("sharded", sharded), ("multi", multi), ("single", single))}, logs
 
@@ -184,6 +188,25 @@ def test_two_processes_write_their_own_rows_and_merge(runs):
     assert _snapshot(d, cfg).agent is not None
 
 
+def test_two_processes_resume_from_their_checkpoints(runs):
+    """Killed after pre-training chunk 1, then after fine-tuning block 1: each restart resumed from
+    both processes' checkpoint parts (the merged tables are checked above)."""
+    _, dirs, logs = runs
+    text = "\n".join(logs)
+    for k in range(2):
+        assert f"[test killed] checkpoint pretrain.p{k}: None" in text  # a fresh start
+        assert f"[test resumed] checkpoint pretrain.p{k}: 1" in text
+        assert f"[test resumed] checkpoint finetune_4000.p{k}: None" in text
+        assert f"[test done] checkpoint pretrain.p{k}: 2" in text  # pre-training is complete
+        assert f"[test done] checkpoint finetune_4000.p{k}: 1" in text
+    ckpts = dirs["multi"] / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == [
+        "finetune_4000.p0", "finetune_4000.p1", "pretrain.p0", "pretrain.p1"]
+    meta = json.loads((ckpts / "pretrain.p1" / "progress.json").read_text())
+    assert meta["learners"] == [2] and meta["progress"]["next_chunk"] == 2
+    assert {r["seed"] for r in meta["progress"]["rows"]} == {3}
+
+
 def _sweep_module():
     spec = importlib.util.spec_from_file_location("sweep", ROOT / "scripts" / "sweep.py")
     mod = importlib.util.module_from_spec(spec)
@@ -229,10 +252,12 @@ def test_sweep_skips_finished_runs_and_resumes_the_rest(runs, tmp_path, monkeypa
 
 def _worker(out, mode, *args):
     if mode == "process":
-        k, n, port = (int(a) for a in args)
+        k, n, port = (int(a) for a in args[:3])
         from urlb_jax import distributed
 
         assert distributed.initialize(f"localhost:{port}", n, k)
+        _multi_process_stage(out, args[3])
+        return
     import jax
 
     from urlb_jax import run
@@ -246,6 +271,35 @@ def _worker(out, mode, *args):
     run.run_pipeline(_cfg(), out, progress=False)
     if mode in ("single", "sharded"):
         first_chunk_arrays(_cfg(), out)
+
+
+def _multi_process_stage(out, stage):
+    """One launch of the two-process run (checkpoints every chunk): `killed` stops after pre-training
+    chunk 1, `resumed` finishes pre-training and stops after fine-tuning block 1, `done` finishes
+    (pre-training has nothing left; the fine-tune loads the snapshot from disk). Prints what each
+    checkpoint load returned."""
+    import jax
+
+    from urlb_jax import distributed, run
+
+    assert jax.process_count() == 2 and jax.device_count() == 2
+    load = distributed.load_checkpoint
+
+    def logged_load(layout, path, like):
+        restored = load(layout, path, like)
+        step = None if restored is None else restored[1].get("next_chunk", restored[1].get("next_block"))
+        print(f"[test {stage}] checkpoint {path.name}: {step}", flush=True)
+        return restored
+
+    distributed.load_checkpoint = logged_load
+    cfg = dataclasses.replace(_cfg(), checkpoint_every_chunks=1)
+    if stage == "killed":
+        run.run_pretrain(cfg, out, progress=False, stop_after_chunks=1)
+    elif stage == "resumed":
+        snapshots = run.run_pretrain(cfg, out, progress=False)
+        run.run_finetune(cfg, out, 4000, snapshots[4000], progress=False, stop_after_blocks=1)
+    else:
+        run.run_pipeline(cfg, out, progress=False)
 
 
 if __name__ == "__main__":

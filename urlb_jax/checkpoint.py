@@ -6,7 +6,8 @@ Layout of a run directory (`run_dir(cfg)`):
     checkpoints/pretrain/            the whole learner state (replay included) + progress, for resume
     checkpoints/finetune_<snap>/     the same for a fine-tune
 Writes are atomic: orbax writes into a temporary directory and renames it when complete, and json files
-go through a temporary file and os.replace, so a killed run never leaves a half-written snapshot.
+go through a temporary file and os.replace, so a killed run never leaves a half-written snapshot
+(an older version is moved aside to .old-<name> until the new one is in place; loads fall back to it).
 """
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ def _checkpointer(process_local: bool = False) -> ocp.Checkpointer:
     `process_local`: in a multi-process job, involve only this process (no barriers over the others,
     this process as primary host), for a file that one process writes while the others go on. Only
     for arrays this process holds in full (numpy): orbax writes no data for a non-primary host's
-    replicated arrays, so it is no way for each process to save its own part."""
+    replicated arrays, so this is not a way for each process to save its own part."""
     if not process_local:
         return ocp.Checkpointer(ocp.StandardCheckpointHandler())
     me = jax.process_index()
