@@ -6,6 +6,7 @@ This file is also the children's entry point.
 """
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -96,6 +97,7 @@ def test_part_of_other_learners_is_refused(tmp_path, several_processes):
 def test_interrupted_part_write_leaves_a_correct_part(tmp_path, several_processes):
     layout, path = several_processes, tmp_path / "pretrain.p0"
     tmp, old = tmp_path / ".tmp-pretrain.p0", tmp_path / ".old-pretrain.p0"
+    prev = tmp_path / ".prev-pretrain.p0"
     # killed while writing the first version: only a half-written temp dir, no checkpoint
     tmp.mkdir()
     (tmp / "leaves.npz").write_bytes(b"truncated")
@@ -113,10 +115,16 @@ def test_interrupted_part_write_leaves_a_correct_part(tmp_path, several_processe
     state, progress = distributed.load_checkpoint(layout, path, _like(_tree()))
     _assert_trees_equal(state, _tree(offset=100))
     assert progress == newer
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["pretrain.p0"]
+    # the part it replaced is kept as .prev- (a resume falls back to it if the processes disagree)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".prev-pretrain.p0", "pretrain.p0"]
     # killed between moving the older part aside and renaming the new one into place
-    os.replace(path, old)
+    shutil.rmtree(prev)
+    os.replace(path, prev)
     tmp.mkdir()
+    state, progress = distributed.load_checkpoint(layout, path, _like(_tree()))
+    _assert_trees_equal(state, _tree(offset=100))
+    # a part written by checkpoint.replace_dir killed between its renames (.old-) is read too
+    os.replace(prev, old)
     state, progress = distributed.load_checkpoint(layout, path, _like(_tree()))
     _assert_trees_equal(state, _tree(offset=100))
     distributed.save_checkpoint(layout, path, _tree(offset=200), dict(PROGRESS, next_chunk=4))
@@ -193,8 +201,15 @@ def _child(out, k, port):
     mine = jax.tree.map(lambda x: x[layout.local_ids], full)
     _assert_trees_equal(layout.local(layout.from_local(restored)), mine)
 
-    # a kill between the two processes' saves: the processes disagree, so both restart
+    # a kill between the two processes' saves (process 1 saved step 2, process 0 did not): both
+    # resume from step 1, process 1 from its previous part
     distributed.save_checkpoint(layout, path, layout.local(state), dict(progress, next_chunk=1 + k))
+    restored, got = distributed.load_checkpoint(layout, path, layout.local_like(state))
+    assert got == progress
+    _assert_trees_equal(layout.local(layout.from_local(restored)), mine)
+    # no step in common (latest and previous differ on every process): both restart the phase
+    for step in (10 + k, 20 + k):
+        distributed.save_checkpoint(layout, path, layout.local(state), dict(progress, next_chunk=step))
     assert distributed.load_checkpoint(layout, path, layout.local_like(state)) is None
     distributed.save_checkpoint(layout, path, layout.local(state), progress)
 

@@ -200,8 +200,12 @@ def test_two_processes_resume_from_their_checkpoints(runs):
         assert f"[test done] checkpoint pretrain.p{k}: 2" in text  # pre-training is complete
         assert f"[test done] checkpoint finetune_4000.p{k}: 1" in text
     ckpts = dirs["multi"] / "checkpoints"
-    assert sorted(p.name for p in ckpts.iterdir()) == [
+    assert sorted(p.name for p in ckpts.iterdir() if not p.name.startswith(".")) == [
         "finetune_4000.p0", "finetune_4000.p1", "pretrain.p0", "pretrain.p1"]
+    for k in range(2):  # each save keeps the part it replaced (chunk 1's, here)
+        prev = json.loads((ckpts / f".prev-pretrain.p{k}" / "progress.json").read_text())
+        assert prev["progress"]["next_chunk"] == 1
+    assert not list(ckpts.glob(".tmp-*")) and not list(ckpts.glob(".old-*"))
     meta = json.loads((ckpts / "pretrain.p1" / "progress.json").read_text())
     assert meta["learners"] == [2] and meta["progress"]["next_chunk"] == 2
     assert {r["seed"] for r in meta["progress"]["rows"]} == {3}

@@ -268,46 +268,54 @@ def save_snapshot(layout: Layout, directory: Path, frames: int, snapshot: Any, c
 def save_checkpoint(layout: Layout, path: Path, state: Any, progress: dict) -> None:
     """This process's learners (`layout.local(...)` of the learner state) and the progress dict:
     one process, `checkpoint.save_checkpoint`; several, a part (as for snapshots) at `path`, which
-    `layout.file` has made per-process."""
+    `layout.file` has made per-process, and the part it replaces kept as `.prev-<name>` (so that
+    after a kill between two processes' saves they can agree on the older step)."""
     if not layout.multiprocess:
         checkpoint.save_checkpoint(path, state, progress)
         return
-    _save_part(Path(path), state, layout.local_ids.tolist(), progress)
+    _save_part(Path(path), state, layout.local_ids.tolist(), progress, keep_previous=True)
 
 
 def load_checkpoint(layout: Layout, path: Path, like: Any) -> tuple[Any, dict] | None:
     """(state, progress) as `save_checkpoint` wrote them, shaped like `like`
-    (`layout.local_like(...)`), or None. With several processes, None on every process unless all
-    have a checkpoint of the same step (a kill between two processes' saves restarts the phase)."""
+    (`layout.local_like(...)`), or None. With several processes, the newest step that every process
+    has (its latest or its previous part): a kill between two processes' saves resumes from the
+    step before; None on every process if they share none."""
     if not layout.multiprocess:
         return checkpoint.load_checkpoint(path, like)
-    path = checkpoint.current_dir(path)
-    found = None
-    if (path / "progress.json").exists():
-        meta, state = _read_part(path, like)
-        if meta["learners"] != layout.local_ids.tolist():
-            raise ValueError(f"{path} holds learners {meta['learners']}, this process has "
-                             f"{layout.local_ids.tolist()}: resume with the same process and "
-                             "device count")
-        found = state, meta["progress"]
-    steps = multihost_utils.process_allgather(np.int32(_step_id(found)))
-    if len(set(np.asarray(steps).ravel().tolist())) > 1:
-        layout.log(f"the processes' checkpoints {path.name} are of different steps: restarting")
+    path = Path(path)
+    candidates = [checkpoint.current_dir(path), path.parent / f".prev-{path.name}"]
+    metas = [json.loads((c / "progress.json").read_text()) if (c / "progress.json").exists() else None
+             for c in candidates]
+    ids = np.asarray([_step_id(m) for m in metas], np.int32)
+    everyone = np.asarray(multihost_utils.process_allgather(ids)).reshape(-1, len(ids))  # [process, 2]
+    common = [i for i, s in enumerate(ids) if s >= 0 and all(s in row for row in everyone)]
+    if not common:
+        if (everyone >= 0).any():
+            layout.log(f"the processes' checkpoints {path.name} share no step: restarting the phase")
         return None
-    return found
+    meta, state = _read_part(candidates[common[0]], like)
+    if meta["learners"] != layout.local_ids.tolist():
+        raise ValueError(f"{path} holds learners {meta['learners']}, this process has "
+                         f"{layout.local_ids.tolist()}: resume with the same process and device count")
+    if common[0] > 0:
+        layout.log(f"resuming {path.name} from the previous step: another process's latest is missing")
+    return state, meta["progress"]
 
 
-def _step_id(found: tuple[Any, dict] | None) -> int:
-    """A number for the step of a checkpoint (its integer progress entries), -1 for none."""
-    if found is None:
+def _step_id(meta: dict | None) -> int:
+    """A number for the step of a part (its integer progress entries), -1 for none."""
+    if meta is None:
         return -1
-    ints = {k: v for k, v in found[1].items() if isinstance(v, int)}
+    ints = {k: v for k, v in meta["progress"].items() if isinstance(v, int)}
     return zlib.crc32(json.dumps(ints, sort_keys=True).encode()) & 0x7FFFFFFF
 
 
-def _save_part(path: Path, tree: Any, learners: list[int], progress: dict | None = None) -> None:
+def _save_part(path: Path, tree: Any, learners: list[int], progress: dict | None = None,
+               keep_previous: bool = False) -> None:
     """A tree of numpy-compatible leaves as `leaves.npz`, with `progress.json` (the learners and
-    `progress`), written into a temp dir and renamed into place (`checkpoint.replace_dir`)."""
+    `progress`), written into a temp dir and renamed into place (`checkpoint.replace_dir`, or with
+    `keep_previous` the older part moved to `.prev-<name>` instead of removed)."""
     path = Path(path).absolute()
     tmp = path.parent / f".tmp-{path.name}"
     if tmp.exists():
@@ -317,7 +325,14 @@ def _save_part(path: Path, tree: Any, learners: list[int], progress: dict | None
                                     for i, x in enumerate(jax.tree.leaves(tree))})
     meta = {"learners": learners} if progress is None else {"learners": learners, "progress": progress}
     (tmp / "progress.json").write_text(json.dumps(meta))
-    checkpoint.replace_dir(tmp, path)
+    if keep_previous and path.exists():
+        prev = path.parent / f".prev-{path.name}"
+        if prev.exists():
+            shutil.rmtree(prev)
+        os.replace(path, prev)  # a kill here leaves the previous part complete (load reads it)
+        os.replace(tmp, path)
+    else:
+        checkpoint.replace_dir(tmp, path)
 
 
 def _load_part(path: Path, like: Any) -> tuple[list[int], Any]:
