@@ -80,19 +80,27 @@ def _save_tree(path: Path, tree: Any, extra_json: dict | None = None,
     replace_dir(tmp, path)
 
 
-def replace_dir(tmp: Path, path: Path) -> None:
-    """Renames the complete directory `tmp` to `path`. An older `path` is moved aside to
-    `.old-<name>` first and removed last, so a kill at any point leaves `path` or, between the two
-    renames, `.old-<name>` complete (`current_dir` picks it)."""
+def replace_dir(tmp: Path, path: Path, keep_previous: bool = False) -> None:
+    """Renames the complete directory `tmp` to `path`. An older `path` is moved aside first, so a
+    kill at any point leaves a complete version: to `.old-<name>`, removed last (`current_dir` picks
+    it up if the kill came between the two renames), or with `keep_previous` to `previous_dir(path)`,
+    which stays."""
     if path.exists():
-        old = path.parent / f".old-{path.name}"
+        old = previous_dir(path) if keep_previous else path.parent / f".old-{path.name}"
         if old.exists():
             shutil.rmtree(old)
         os.replace(path, old)
         os.replace(tmp, path)
-        shutil.rmtree(old)
+        if not keep_previous:
+            shutil.rmtree(old)
     else:
         os.replace(tmp, path)
+
+
+def previous_dir(path: Path) -> Path:
+    """Where `replace_dir(..., keep_previous=True)` keeps the version it replaced."""
+    path = Path(path)
+    return path.parent / f".prev-{path.name}"
 
 
 def current_dir(path: Path) -> Path:
@@ -156,16 +164,16 @@ def load_snapshot(directory: Path, frames: int, like: Any, cfg: PipelineConfig,
         raise ValueError(f"snapshot {path} does not match this config's agent: {e}") from e
 
 
-def save_checkpoint(path: Path, state: Any, progress: dict, process_local: bool = False) -> None:
+def save_checkpoint(path: Path, state: Any, progress: dict) -> None:
     """The whole learner state and the host-side progress (next chunk, logs so far), in one atomic
-    directory rename so the two always agree."""
-    _save_tree(Path(path), state, extra_json=progress, process_local=process_local)
+    directory rename so the two always agree. (Several processes: distributed.save_checkpoint.)"""
+    _save_tree(Path(path), state, extra_json=progress)
 
 
-def load_checkpoint(path: Path, like: Any, process_local: bool = False) -> tuple[Any, dict] | None:
+def load_checkpoint(path: Path, like: Any) -> tuple[Any, dict] | None:
     """(state, progress) of the checkpoint at `path`, or None if there is none."""
     path = current_dir(path)
     if not (path / "progress.json").exists():
         return None
     progress = json.loads((path / "progress.json").read_text())
-    return _restore_tree(path, like, process_local), progress
+    return _restore_tree(path, like), progress

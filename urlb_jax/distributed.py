@@ -284,7 +284,7 @@ def load_checkpoint(layout: Layout, path: Path, like: Any) -> tuple[Any, dict] |
     if not layout.multiprocess:
         return checkpoint.load_checkpoint(path, like)
     path = Path(path)
-    candidates = [checkpoint.current_dir(path), path.parent / f".prev-{path.name}"]
+    candidates = [checkpoint.current_dir(path), checkpoint.previous_dir(path)]
     metas = [json.loads((c / "progress.json").read_text()) if (c / "progress.json").exists() else None
              for c in candidates]
     ids = np.asarray([_step_id(m) for m in metas], np.int32)
@@ -314,8 +314,8 @@ def _step_id(meta: dict | None) -> int:
 def _save_part(path: Path, tree: Any, learners: list[int], progress: dict | None = None,
                keep_previous: bool = False) -> None:
     """A tree of numpy-compatible leaves as `leaves.npz`, with `progress.json` (the learners and
-    `progress`), written into a temp dir and renamed into place (`checkpoint.replace_dir`, or with
-    `keep_previous` the older part moved to `.prev-<name>` instead of removed)."""
+    `progress`), written into a temp dir and renamed into place (`checkpoint.replace_dir`; with
+    `keep_previous` the part it replaces is kept)."""
     path = Path(path).absolute()
     tmp = path.parent / f".tmp-{path.name}"
     if tmp.exists():
@@ -325,14 +325,7 @@ def _save_part(path: Path, tree: Any, learners: list[int], progress: dict | None
                                     for i, x in enumerate(jax.tree.leaves(tree))})
     meta = {"learners": learners} if progress is None else {"learners": learners, "progress": progress}
     (tmp / "progress.json").write_text(json.dumps(meta))
-    if keep_previous and path.exists():
-        prev = path.parent / f".prev-{path.name}"
-        if prev.exists():
-            shutil.rmtree(prev)
-        os.replace(path, prev)  # a kill here leaves the previous part complete (load reads it)
-        os.replace(tmp, path)
-    else:
-        checkpoint.replace_dir(tmp, path)
+    checkpoint.replace_dir(tmp, path, keep_previous)
 
 
 def _load_part(path: Path, like: Any) -> tuple[list[int], Any]:
