@@ -22,7 +22,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from urlb_jax import xla_flags  # noqa: E402
+from urlb_jax import tables, xla_flags  # noqa: E402
 
 xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
@@ -207,10 +207,7 @@ def main():
         lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only,
                       args.compile_workers)
     text = "\n".join(header + lines)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    tables.emit(text, args.out)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from urlb_jax import xla_flags  # noqa: E402
+from urlb_jax import tables, xla_flags  # noqa: E402
 
 xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
@@ -124,10 +124,7 @@ def main():
                      f"{r['first_chunk_s']:.1f} | {r['chunk_s']:.2f} | {r['fps']:.0f} | "
                      f"{r['fps_per_seed']:.0f} | {r['updates']:.0f} | {r['wall_2m_h']:.2f} |")
     table = "\n".join(lines)
-    print(table)
-    if a.out:
-        with open(a.out, "w") as f:
-            f.write(table + "\n")
+    tables.emit(table, a.out)
 
 
 if __name__ == "__main__":

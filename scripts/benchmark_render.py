@@ -14,7 +14,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from urlb_jax import xla_flags  # noqa: E402
+from urlb_jax import tables, xla_flags  # noqa: E402
 
 xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
@@ -65,10 +65,7 @@ def main():
     for domain in a.domains:
         lines += bench(domain, a.batches, a.repeats, shadows=not a.no_shadows, reflections=not a.no_reflections)
     table = "\n".join(lines)
-    print(table)
-    if a.out:
-        with open(a.out, "w") as f:
-            f.write(table + "\n")
+    tables.emit(table, a.out)
 
 
 if __name__ == "__main__":

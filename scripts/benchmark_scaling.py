@@ -20,7 +20,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from urlb_jax import xla_flags  # noqa: E402
+from urlb_jax import tables, xla_flags  # noqa: E402
 
 xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
@@ -105,10 +105,7 @@ def main():
         lines.append(f"| {r['devices']} | {r['seeds']} ({r['padded']}) | {r['chunk_s']:.1f} | "
                      f"{r['fps']:,.0f} | {speed:.2f}x | {eff:.0%} | {r['collectives']} |")
     text = "\n".join(lines)
-    print(text)
-    if a.out:
-        with open(a.out, "w") as f:
-            f.write(text + "\n")
+    tables.emit(text, a.out)
 
 
 if __name__ == "__main__":
