@@ -27,6 +27,7 @@ for s in "$@"; do
   case $s in
     # Each stage compiles all its configurations first, W at a time (threads), then times them one by one.
     # 2026-12-15 (H100), one compile at a time: 16-25 s per batch size; walker 19-67 ms per step.
+    # 2026-12-15 (H200), quadruped dmc + fast, 8 at a time: 181 s to compile all, 213 s for the call (docs/BENCHMARKS.md).
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     envs_quadruped) stage envs_quadruped 200 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     envs_jaco) stage envs_jaco 160 python scripts/benchmark_envs.py --domains jaco --settings dmc fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
