@@ -113,18 +113,23 @@ def main():
         r = measure(b, a.timed_chunks)
         print(r, flush=True)
         rows.append(r)
+        tables.save(_table(rows, a), a.out)  # after every row, so a stage killed by its time limit keeps them
+    tables.emit(_table(rows, a), a.out)
+
+
+def _table(rows, a) -> str:
     lines = [f"device: {jax.devices()[0].device_kind}; {a.obs_type}; physics {a.physics}; E={a.num_envs}; "
              f"hidden {a.hidden_dim}; batch {a.batch_size}; precision {a.precision}; "
              f"{a.compile_workers} compiling at a time",
-             "", "| domain | method | seeds | compile s (init + chunk) | init s | first chunk s (no updates) | steady chunk s | "
-             "frames/s (all seeds) | frames/s per seed | updates/chunk | 2M frames wall h (extrapolated) |",
+             "", "| domain | method | seeds | compile s (init + chunk) | init s | first chunk s (no updates) | "
+             "steady chunk s | frames/s (all seeds) | frames/s per seed | updates/chunk | "
+             "2M frames wall h (extrapolated) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['domain']} | {r['method']} | {r['seeds']} | {r['compile_s']:.1f} | {r['init_s']:.1f} | "
                      f"{r['first_chunk_s']:.1f} | {r['chunk_s']:.2f} | {r['fps']:.0f} | "
                      f"{r['fps_per_seed']:.0f} | {r['updates']:.0f} | {r['wall_2m_h']:.2f} |")
-    table = "\n".join(lines)
-    tables.emit(table, a.out)
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

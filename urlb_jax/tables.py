@@ -4,11 +4,16 @@ from __future__ import annotations
 import os
 
 
-def emit(text: str, out: str | None = None) -> None:
-    """Prints a table and, if `out` is a path, writes it there too (atomically, so a killed run leaves no half file)."""
-    print(text)
+def save(text: str, out: str | None) -> None:
+    """Writes a table to `out` if it is a path, atomically (a run killed mid-write leaves the previous table)."""
     if out:
         tmp = f"{out}.tmp-{os.getpid()}"
         with open(tmp, "w") as f:
             f.write(text + "\n")
         os.replace(tmp, out)
+
+
+def emit(text: str, out: str | None = None) -> None:
+    """Prints a table and saves it to `out` (see `save`)."""
+    print(text)
+    save(text, out)

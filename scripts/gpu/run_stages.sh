@@ -29,12 +29,15 @@ for s in "$@"; do
     # 2026-12-15 (H100), one compile at a time: 16-25 s per batch size; walker 19-67 ms per step.
     # 2026-12-15 (H200), quadruped dmc + fast, 8 at a time: 181 s to compile all, 213 s for the call (docs/BENCHMARKS.md).
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
-    envs_quadruped) stage envs_quadruped 200 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
-    envs_jaco) stage envs_jaco 160 python scripts/benchmark_envs.py --domains jaco --settings dmc fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
-    render) stage render 80 python scripts/benchmark_render.py ;;
-    pipe_methods) stage pipe_methods 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt proto smm diayn aps --seeds 10 --compile-workers 9 ;;
-    pipe_seeds) stage pipe_seeds 300 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --compile-workers 2 ;;
-    pipe_pixels) stage pipe_pixels 240 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
+    envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
+    envs_jaco) stage envs_jaco 540 python scripts/benchmark_envs.py --domains jaco --settings dmc fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
+    render) stage render 150 python scripts/benchmark_render.py ;;
+    # A 10-seed walker chunk (16k frames per seed, 8k updates) is ~35 s (estimate: 1,000 B=160 steps + 8k vmapped
+    # updates); with init and the first chunk, ~50 s per method after the compiles, so the methods take two calls.
+    pipe_methods_a) stage pipe_methods_a 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt --seeds 10 --compile-workers 5 ;;
+    pipe_methods_b) stage pipe_methods_b 560 python scripts/benchmark_pipeline.py --domain walker --methods proto smm diayn aps --seeds 10 --compile-workers 4 ;;
+    pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --compile-workers 2 ;;
+    pipe_pixels) stage pipe_pixels 400 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
     scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;
