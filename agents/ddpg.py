@@ -39,8 +39,7 @@ class DDPGConfig:
     critic_target_tau: float = 0.01
     hidden_dim: int = 1024
     feature_dim: int = 50  # pixels only
-    # a constant, 'linear(a,b,T)' or 'step_linear(a,b1,T1,b2,T2)' (utils.schedule)
-    stddev_schedule: str | float = 0.2
+    stddev_schedule: str | float = 0.2  # a constant, 'linear(a,b,T)' or 'step_linear(a,b1,T1,b2,T2)' (utils.schedule)
     stddev_clip: float = 0.3
     nstep: int = 3
     batch_size: int = 1024

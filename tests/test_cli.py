@@ -1,0 +1,32 @@
+"""The scripts' command line (urlb_jax.cli): flags, presets, method hyperparameters and the help text."""
+import re
+
+import pytest
+
+from urlb_jax import cli
+
+
+def _help(capsys) -> str:
+    with pytest.raises(SystemExit):
+        cli.parse("test", ["--help"])
+    return re.sub(r"\s+", " ", re.sub(r"[│╭╮╰╯─]", " ", capsys.readouterr().out))
+
+
+def test_each_ddpg_flag_has_its_own_help(capsys):
+    # A comment above one dataclass field once became the help of every field after it (tyro's comment rule).
+    text = _help(capsys)
+    schedule_help = "'linear(a,b,T)'"
+    assert schedule_help in text.split("--ddpg.stddev-schedule", 1)[1].split("--ddpg.stddev-clip", 1)[0]
+    assert schedule_help not in text.split("--ddpg.stddev-clip", 1)[1]
+
+
+def test_flags_preset_and_hparams():
+    cfg, known = cli.parse("test", ["--preset", "smoke", "--domain", "quadruped", "--ddpg.batch-size", "64",
+                                    "--hparam", "icm_scale=2.5", "--out", "/tmp/x"])
+    assert (cfg.domain, cfg.ddpg.batch_size, known.out, known.preset) == ("quadruped", 64, "/tmp/x", "smoke")
+    assert dict(cfg.method_hparams)["icm_scale"] == 2.5
+
+
+def test_bad_hparam_is_a_clear_error():
+    with pytest.raises(SystemExit, match="key=value"):
+        cli.parse("test", ["--hparam", "no_equals_sign"])
