@@ -23,6 +23,20 @@ scratch() {  # domain, seconds[, tasks...]: DDPG from scratch, 100k frames, 10 s
     | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
+e1() {  # domain, seconds, tasks...: as scratch() but URLB's one env per seed (E=1), resumable across calls.
+  # E=1 is latency-bound (quadruped ~4 ms, walker ~8.5 ms per control step): 100k frames take longer than
+  # one call, so the run lives in runs/ (git-ignored, kept between calls while the machine stays warm),
+  # checkpoints every chunk, and sending the same stage again resumes it. Its CSVs are copied to $OUT.
+  local domain=$1 limit=$2; shift 2
+  local name=e1_$domain${1:+_$(IFS=_; echo "$*")}
+  echo "=== $name (limit ${limit}s; resumes if runs/$name has a checkpoint)" | tee -a "$OUT/summary.txt"
+  local t0=$SECONDS
+  timeout --signal=INT --kill-after=30 "$limit" python scripts/finetune.py --domain "$domain" --method none \
+    --snapshot 0 --num-seeds 10 --num-envs 1 --checkpoint-every-chunks 1 --replay-capacity 100000 \
+    --finetune-tasks "$@" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+  echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
+  (cd runs && find "$name" -name "*.csv" -exec cp --parents {} "$OUT/" \;)
+}
 for s in "$@"; do
   case $s in
     # Each stage compiles all its configurations first, W at a time (threads), then times them one by one.
@@ -41,6 +55,9 @@ for s in "$@"; do
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
     scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;
+    # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
+    # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
+    e1_*) IFS=_ read -r _ domain rest <<< "$s"; e1 "$domain" 570 ${rest//_/ } ;;
     *) echo "unknown stage $s" ;;
   esac
 done
