@@ -119,6 +119,13 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
     np.testing.assert_allclose([r["episode_reward"] for r in rows_b],
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
+    # Sent again once finished (as a GPU stage is, until it reports rc=0): both phases restore their last
+    # checkpoint, run nothing and return the same results. Restoring used to compute a fresh initial state and
+    # drop it, after which XLA:CPU waited forever on the next computation (seen in a new process).
+    assert run.run_pretrain(cfg, str(tmp_path), progress=False) == {}
+    rows_c = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
+    assert rows_c == rows_b
+
 
 @pytest.mark.slow  # a second pipeline compile (~2.5 min on CPU); the learner-level check (tests/test_ddpg.py) runs in CI
 def test_seed_in_batch_equals_seed_alone(smoke):

@@ -12,6 +12,7 @@ import io
 import time
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -67,6 +68,20 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
     )
 
 
+def _restore(cfg: PipelineConfig, layout, ckpt_dir, state_shapes) -> tuple[Any, dict] | None:
+    """(learner state on the devices, progress) from the phase's last checkpoint, or None.
+    The restore target comes from `state_shapes()` (eval_shape), so no initial state is computed and
+    then dropped: on XLA:CPU, dropping a fresh init's outputs for a restored state left the next
+    computation waiting forever (seen 2026-12-15 when resuming a finished pre-training)."""
+    if not cfg.checkpoint_every_chunks:
+        return None
+    restored = distributed.load_checkpoint(layout, ckpt_dir, layout.local_like(state_shapes()))  # distributed
+    if restored is None:
+        return None
+    ls, progress = restored
+    return layout.from_local(ls), progress  # distributed
+
+
 def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
                  stop_after_chunks: int | None = None) -> dict[int, Snapshot]:
     """Reward-free pre-training of cfg.num_seeds seeds at once; returns {frames: Snapshot} and writes
@@ -80,15 +95,15 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
     n_chunks = cfg.pretrain_frames // cfg.pretrain_chunk_frames
 
     layout = distributed.Layout.create(cfg.num_seeds)  # distributed: seeds over all devices
-    ls = init(layout.place(seed_keys(cfg)))
+    keys = layout.place(seed_keys(cfg))
     start, rows = 0, []
     ckpt_dir = layout.file(directory / "checkpoints" / "pretrain")  # distributed: per process
-    if cfg.checkpoint_every_chunks:
-        restored = distributed.load_checkpoint(layout, ckpt_dir, layout.local_like(ls))  # distributed
-        if restored is not None:
-            ls, prog = restored
-            ls = layout.from_local(ls)  # distributed
-            start, rows = prog["next_chunk"], prog["rows"]
+    restored = _restore(cfg, layout, ckpt_dir, lambda: jax.eval_shape(init, keys))
+    if restored is not None:
+        ls, prog = restored
+        start, rows = prog["next_chunk"], prog["rows"]
+    else:
+        ls = init(keys)
     snapshots = {}
     bar = tqdm(total=cfg.pretrain_frames, initial=start * cfg.pretrain_chunk_frames,
                desc=f"pretrain {cfg.domain}/{cfg.method}", unit="frame", disable=not progress)
@@ -138,9 +153,9 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
         snapshot = checkpoint.load_snapshot(directory, snapshot_frames, like, cfg)
     if snapshot_frames:
         per_learner = layout.gather(snapshot, seeds)  # distributed
-        ls = fns.init_finetune(per_learner, task_ids, keys)
+        init = functools.partial(fns.init_finetune, per_learner)
     else:
-        ls = fns.init_scratch(task_ids, keys)
+        init = fns.init_scratch
     method_name = "random_init" if not snapshot_frames else cfg.method
     fixed = {"obs_type": cfg.obs_type, "domain": cfg.domain, "method": method_name,
              "pretrain_frames": snapshot_frames}
@@ -158,13 +173,12 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     n_blocks = cfg.finetune_frames // cfg.eval_every_frames
     block_fn = fns.finetune_block
     start, results, metric_rows = 0, [], []
-    restored = (distributed.load_checkpoint(layout, ckpt_dir, layout.local_like(ls))  # distributed
-                if cfg.checkpoint_every_chunks else None)
+    restored = _restore(cfg, layout, ckpt_dir, lambda: jax.eval_shape(init, task_ids, keys))
     if restored is not None:
         ls, prog = restored
-        ls = layout.from_local(ls)  # distributed
         start, results, metric_rows = prog["next_block"], prog["results"], prog["metrics"]
     else:
+        ls = init(task_ids, keys)
         eval0 = fns.evaluate(ls, jax.vmap(jax.random.fold_in, (0, None))(keys, 99))
         results = result_rows(eval0, 0)  # URLB evaluates at step 0 too
     bar = tqdm(total=cfg.finetune_frames, initial=start * cfg.eval_every_frames,

@@ -37,6 +37,19 @@ e1() {  # domain, seconds, tasks...: as scratch() but URLB's one env per seed (E
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   (cd runs && find "$name" -name "*.csv" -exec cp --parents {} "$OUT/" \;)
 }
+pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fine-tuning its 500k snapshot on the
+  # domain's 4 tasks; resumable across calls on the warm machine like e1() (runs/ is kept while it stays warm).
+  local domain=$1 method=$2 limit=$3 name=pre_$1_$2
+  echo "=== $name (limit ${limit}s; resumes if runs/$name has checkpoints)" | tee -a "$OUT/summary.txt"
+  local t0=$SECONDS
+  # A 500k capacity holds all 500k frames, so sampling is URLB's 1M buffer's (fine-tuning starts a new replay).
+  timeout --signal=INT --kill-after=30 "$limit" python scripts/pretrain.py --then-finetune --domain "$domain" \
+    --method "$method" --num-seeds 10 --pretrain-frames 500000 --snapshots 100000 500000 \
+    --finetune-snapshots 500000 --replay-capacity 500000 --checkpoint-every-chunks 1 --out "runs/$name" 2>&1 \
+    | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+  echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
+  (cd runs && find "$name" -name "*.csv" -exec cp --parents {} "$OUT/" \;)
+}
 for s in "$@"; do
   case $s in
     # Each stage compiles all its configurations first, W at a time (threads), then times them one by one.
@@ -58,6 +71,9 @@ for s in "$@"; do
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
     e1_*) IFS=_ read -r _ domain rest <<< "$s"; e1 "$domain" 570 ${rest//_/ } ;;
+    # pre_<domain>_<method>: issue 4's 500k-frame scores for one method; send it again (warm machine) until its
+    # summary shows rc=0. A 100k-frame chunk of 10 seeds is ~220 s (estimate), so ~4 calls per method and domain.
+    pre_*) IFS=_ read -r _ domain method <<< "$s"; pre "$domain" "$method" 570 ;;
     *) echo "unknown stage $s" ;;
   esac
 done
