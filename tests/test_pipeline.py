@@ -89,6 +89,23 @@ def test_finetune_from_saved_snapshot_in_new_process(smoke):
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
 
 
+def test_finished_run_sent_again_in_new_process_restores_and_ends(smoke):
+    """A finished pre-train + fine-tune started again (a GPU stage is re-sent until it reports rc=0) restores
+    both phases' last checkpoints, runs nothing and ends with the same results. Before run._restore, this hung
+    forever on XLA:CPU (a fresh initial state computed and then dropped for the restored one)."""
+    cfg, root, _ = smoke
+    d = checkpoint.run_dir(root, cfg)
+    before = _read_csv(d / "finetune_4000" / "results.csv")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "pretrain.py"), "--preset", "smoke", "--out", str(root),
+         "--no-progress", "--checkpoint-every-chunks", str(cfg.checkpoint_every_chunks)],
+        capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    after = _read_csv(d / "finetune_4000" / "results.csv")
+    assert [r["episode_reward"] for r in after] == [r["episode_reward"] for r in before]
+
+
 def test_missing_or_mismatched_snapshot_is_a_clear_error(smoke):
     cfg, root, _ = smoke
     d = checkpoint.run_dir(root, cfg)
