@@ -91,8 +91,7 @@ def test_finetune_from_saved_snapshot_in_new_process(smoke):
 
 def test_finished_run_sent_again_in_new_process_restores_and_ends(smoke):
     """A finished pre-train + fine-tune started again (a GPU stage is re-sent until it reports rc=0) restores
-    both phases' last checkpoints, runs nothing and ends with the same results. Before run._restore, this hung
-    forever on XLA:CPU (a fresh initial state computed and then dropped for the restored one)."""
+    both phases' last checkpoints, runs nothing and ends with the same results."""
     cfg, root, _ = smoke
     d = checkpoint.run_dir(root, cfg)
     before = _read_csv(d / "finetune_4000" / "results.csv")
@@ -137,8 +136,7 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
     # Sent again once finished (as a GPU stage is, until it reports rc=0): both phases restore their last
-    # checkpoint, run nothing and return the same results. Restoring used to compute a fresh initial state and
-    # drop it, after which XLA:CPU waited forever on the next computation (seen in a new process).
+    # checkpoint, run nothing and return the same results.
     assert run.run_pretrain(cfg, str(tmp_path), progress=False) == {}
     rows_c = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
     assert rows_c == rows_b

@@ -29,3 +29,17 @@ def test_set_defaults_keeps_the_users_flags(monkeypatch):
 def test_this_jaxlib_version_parses():
     version = xla_flags.jaxlib_version()
     assert version is not None and version >= (0, 4)
+
+
+@pytest.mark.parametrize("version, expected", [((0, 10), ("16", "1")), ((0, 11), (None, None))])
+def test_thread_defaults_only_where_the_batched_init_deadlock_was_seen(monkeypatch, version, expected):
+    import os
+
+    monkeypatch.setattr(xla_flags, "jaxlib_version", lambda: version)
+    monkeypatch.delenv("NPROC", raising=False)
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    xla_flags.set_defaults()
+    assert (os.environ.get("NPROC"), os.environ.get("OPENBLAS_NUM_THREADS")) == expected
+    monkeypatch.setenv("NPROC", "4")
+    xla_flags.set_defaults()
+    assert os.environ["NPROC"] == "4"  # the user's setting wins

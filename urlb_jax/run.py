@@ -70,9 +70,8 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
 
 def _restore(cfg: PipelineConfig, layout, ckpt_dir, state_shapes) -> tuple[Any, dict] | None:
     """(learner state on the devices, progress) from the phase's last checkpoint, or None.
-    The restore target comes from `state_shapes()` (eval_shape), so no initial state is computed and
-    then dropped: on XLA:CPU, dropping a fresh init's outputs for a restored state left the next
-    computation waiting forever (seen 2026-12-15 when resuming a finished pre-training)."""
+    The restore target comes from `state_shapes()` (eval_shape), so no initial state (replay included)
+    is computed, held beside the restored one and dropped."""
     if not cfg.checkpoint_every_chunks:
         return None
     restored = distributed.load_checkpoint(layout, ckpt_dir, layout.local_like(state_shapes()))  # distributed
