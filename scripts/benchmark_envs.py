@@ -105,32 +105,45 @@ def _compile_job(job, steps):
     return compiled, state, time.perf_counter() - t0
 
 
-def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, compile_workers=1):
-    """Compile every (domain, settings, batch) first, `compile_workers` at a time (XLA compiles outside the GIL,
-    so on a many-core host this overlaps the compiles; each one's reported seconds then include the contention),
-    then time them one after another so that no two timings share the device."""
-    jobs = [(d, s, env, b) for d in domains for s, env in _speed_envs(d, settings_list, candidates)
-            for b in batch_sizes]
-    t_all = time.perf_counter()
-    with concurrent.futures.ThreadPoolExecutor(max(1, compile_workers)) as pool:
-        built = list(pool.map(lambda j: _compile_job(j, steps), jobs))
-    print(f"compiled {len(jobs)} rollouts in {time.perf_counter() - t_all:.1f}s wall "
-          f"({compile_workers} at a time)", flush=True)
-    rows = []
-    for (domain, settings, _, batch), (compiled, state, compile_s) in zip(jobs, built):
-        jax.block_until_ready(compiled(state, jax.random.key(1)))
-        best = float("inf")
-        for r in range(repeats):
-            t0 = time.perf_counter()
-            jax.block_until_ready(compiled(state, jax.random.key(2 + r)))
-            best = min(best, time.perf_counter() - t0)
-        ms = 1e3 * best / steps
-        rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
-        print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
+def _time_rollout(compiled, state, steps, repeats):
+    """Steady-state ms per control step: best of `repeats` after one warm-up call."""
+    jax.block_until_ready(compiled(state, jax.random.key(1)))
+    best = float("inf")
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(state, jax.random.key(2 + r)))
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best / steps
+
+
+def _speed_table(rows, compile_workers):
     lines = [f"<!-- compile s: reset + rollout, {compile_workers} compiling at a time -->",
              "| domain | settings | batch | compile s | ms/step | env-steps/s |", "|---|---|---|---|---|---|"]
-    lines += [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} |" for d, s, b, c, m, n in rows]
-    return lines
+    return lines + [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} |" for d, s, b, c, m, n in rows]
+
+
+def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, compile_workers=1, on_rows=None):
+    """One group per (domain, settings), in order: compile the group's batch sizes, `compile_workers` at a time
+    (XLA compiles outside the GIL, so on a many-core host this overlaps the compiles; each one's reported seconds
+    then include the contention), then time them one after another, so that no timing shares the device or the
+    host with a compile. `on_rows(rows)` runs after each group (the scripts save the table there, so a run cut
+    by a time limit keeps the groups it finished)."""
+    rows = []
+    for domain in domains:
+        for settings, env in _speed_envs(domain, settings_list, candidates):
+            jobs = [(domain, settings, env, b) for b in batch_sizes]
+            t_group = time.perf_counter()
+            with concurrent.futures.ThreadPoolExecutor(max(1, compile_workers)) as pool:
+                built = list(pool.map(lambda j: _compile_job(j, steps), jobs))
+            print(f"{domain} {settings}: compiled {len(jobs)} rollouts in {time.perf_counter() - t_group:.1f}s "
+                  f"wall ({compile_workers} at a time)", flush=True)
+            for batch, (compiled, state, compile_s) in zip(batch_sizes, built):
+                ms = _time_rollout(compiled, state, steps, repeats)
+                rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
+                print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
+            if on_rows:
+                on_rows(_speed_table(rows, compile_workers))
+    return _speed_table(rows, compile_workers)
 
 
 def parity(domains, seeds, steps, only=None):
@@ -205,7 +218,7 @@ def main():
         domains = args.domains or (["walker", "quadruped"] + (["jaco"] if _env_available("jaco_reach_top_left")
                                                               else []))
         lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only,
-                      args.compile_workers)
+                      args.compile_workers, on_rows=lambda lines: tables.save("\n".join(header + lines), args.out))
     text = "\n".join(header + lines)
     tables.emit(text, args.out)
 

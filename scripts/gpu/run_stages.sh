@@ -57,7 +57,7 @@ for s in "$@"; do
     # 2026-12-15 (H200), quadruped dmc + fast, 8 at a time: 181 s to compile all, 213 s for the call (docs/BENCHMARKS.md).
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
-    envs_jaco) stage envs_jaco 540 python scripts/benchmark_envs.py --domains jaco --settings dmc fast --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
+    envs_jaco) stage envs_jaco 540 python scripts/benchmark_envs.py --domains jaco --settings fast dmc --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 4 ;;
     render) stage render 150 python scripts/benchmark_render.py ;;
     # A 10-seed walker chunk (16k frames per seed, 8k updates) is ~35 s (estimate: 1,000 B=160 steps + 8k vmapped
     # updates); with init and the first chunk, ~50 s per method after the compiles, so the methods take two calls.
