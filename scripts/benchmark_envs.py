@@ -126,8 +126,8 @@ def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, 
     """One group per (domain, settings), in order: compile the group's batch sizes, `compile_workers` at a time
     (XLA compiles outside the GIL, so on a many-core host this overlaps the compiles; each one's reported seconds
     then include the contention), then time them one after another, so that no timing shares the device or the
-    host with a compile. `on_rows(rows)` runs after each group (the scripts save the table there, so a run cut
-    by a time limit keeps the groups it finished)."""
+    host with a compile. `on_rows(lines)` runs after each row (the script saves the table there, so a run cut
+    by a time limit keeps the rows it finished)."""
     rows = []
     for domain in domains:
         for settings, env in _speed_envs(domain, settings_list, candidates):
@@ -141,8 +141,8 @@ def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, 
                 ms = _time_rollout(compiled, state, steps, repeats)
                 rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
                 print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
-            if on_rows:
-                on_rows(_speed_table(rows, compile_workers))
+                if on_rows:
+                    on_rows(_speed_table(rows, compile_workers))
     return _speed_table(rows, compile_workers)
 
 

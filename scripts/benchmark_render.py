@@ -19,21 +19,37 @@ from urlb_jax import tables, xla_flags  # noqa: E402
 xla_flags.set_defaults()  # before jax starts (jaco's CPU compile)
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco.mjx as mjx  # noqa: E402
 import numpy as np  # noqa: E402
 
 from envs import registry  # noqa: E402
-from envs.base import batch_reset  # noqa: E402
 from envs.pixels import CAMERAS  # noqa: E402
 from envs.render import make_renderer  # noqa: E402
 
 
-def bench(domain: str, batches, repeats: int, **options):
+def posed_data(env, key, batch: int):
+    """`batch` mjx.Data at reset poses with only what the renderer reads (kinematics, subtree com, cameras).
+
+    A full reset also runs collision detection and the constraint solver, whose GPU compile alone took ~7 min
+    for jaco (docs/BENCHMARKS.md); the frames do not depend on it."""
+    m = env.mjx_model
+
+    def one(k):
+        qpos, _, _ = env.spec.init_physics(k, jnp.int32(env.task_id))
+        d = mjx.make_data(m).replace(qpos=qpos)
+        return mjx.camlight(m, mjx.com_pos(m, mjx.kinematics(m, d)))
+
+    return jax.jit(jax.vmap(one))(jax.random.split(key, batch))  # one compile, not op by op
+
+
+def bench(domain: str, batches, repeats: int, on_row=None, **options):
     env = registry.make(registry.PRIMAL_TASKS[domain])
     render = make_renderer(env.mj_model, CAMERAS[domain], 84, 84, **options)
     fn = jax.jit(jax.vmap(lambda d: render(env.mjx_model, d)))
     rows = []
     for b in batches:
-        data = jax.jit(lambda k, b=b: batch_reset(env, k, b).data)(jax.random.key(0))  # one compile, not op by op
+        data = posed_data(env, jax.random.key(0), b)
         t0 = time.perf_counter()
         fn(data).block_until_ready()
         compile_s = time.perf_counter() - t0
@@ -47,6 +63,8 @@ def bench(domain: str, batches, repeats: int, **options):
               f"(compile {compile_s:.1f} s, {len(render.scene.geoms)} geoms, {jax.devices()[0].platform})",
               flush=True)
         rows.append(f"| {domain} | {b} | {compile_s:.1f} | {t * 1e3:.2f} | {b / t:,.0f} |")
+        if on_row:
+            on_row(rows)
     return rows
 
 
@@ -63,7 +81,10 @@ def main():
              f"reflections {not a.no_reflections}", "",
              "| domain | batch | compile s | ms/batch | frames/s |", "|---|---|---|---|---|"]
     for domain in a.domains:
-        lines += bench(domain, a.batches, a.repeats, shadows=not a.no_shadows, reflections=not a.no_reflections)
+        # The table is saved after every row, so a run cut by a time limit keeps the rows it finished.
+        save_partial = lambda rows, done=list(lines): tables.save("\n".join(done + rows), a.out)  # noqa: E731
+        lines += bench(domain, a.batches, a.repeats, on_row=save_partial, shadows=not a.no_shadows,
+                       reflections=not a.no_reflections)
     table = "\n".join(lines)
     tables.emit(table, a.out)
 
