@@ -141,8 +141,11 @@ def _ring_geoms(mj_model: mujoco.MjModel) -> list[int]:
     return rings
 
 
+DUPLO_CONTACTS = ("robot", "hand")
+
+
 def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic",
-                              self_collision: bool = False) -> mujoco.MjModel:
+                              self_collision: bool = False, duplo_contacts: str = "robot") -> mujoco.MjModel:
     """A copy of dm_control's compiled model with the explicit changes MJX-JAX needs (measured effects:
     docs/ENVIRONMENTS_JACO.md).
 
@@ -153,6 +156,10 @@ def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic
        hulls; with them XLA:CPU takes > 6 min to compile one control step). The robot keeps its contacts with
        the floor and the Duplo; the Duplo keeps its contacts with the floor (base box and stud cylinders).
     4. cone: "elliptic" (dm_control's; works in MJX-JAX because the model keeps contacts) or "pyramidal".
+    5. duplo_contacts (with self_collision=False): "robot" keeps every robot mesh against the Duplo's base box
+       (14 box-mesh pairs); "hand" keeps only the hand's and fingers' (8 pairs, 4 distinct meshes instead of 9:
+       MJX runs one SAT function per distinct mesh). In 200 sampled contact states the arm links never touched
+       the brick, and the one-step errors of the two are identical (scripts/jaco_contact_parity.py).
     The mesh hulls are limited separately, at compile time: `load_dm_control_model(maxhullvert=MAXHULLVERT)`.
     """
     m = copy.deepcopy(mj_model)
@@ -164,17 +171,23 @@ def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic
         m.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     elif cone != "elliptic":
         raise ValueError(f"cone must be 'pyramidal' or 'elliptic', got {cone!r}")
+    if duplo_contacts not in DUPLO_CONTACTS:
+        raise ValueError(f"duplo_contacts must be one of {DUPLO_CONTACTS}, got {duplo_contacts!r}")
     if not self_collision:
         # Collide iff (contype1 & conaffinity2) | (contype2 & conaffinity1). Floor 1/1; robot 2/1 (floor, not
-        # itself); Duplo base box 4/3 (floor and robot); Duplo studs 8/1 (floor only, as before).
+        # itself), the hand and fingers 2|16 / 1; Duplo base box 4/(1|2) (floor, robot) or 4/(1|16) (floor,
+        # hand); Duplo studs 8/1 (floor only, as before).
+        duplo_affinity = 1 | (2 if duplo_contacts == "robot" else 16)
         for g in range(m.ngeom):
             if not (m.geom_contype[g] or m.geom_conaffinity[g]):
                 continue
             body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]) or ""
-            if body.startswith("jaco_arm/"):
+            if body.startswith("jaco_arm/jaco_hand/"):
+                m.geom_contype[g], m.geom_conaffinity[g] = 2 | 16, 1
+            elif body.startswith("jaco_arm/"):
                 m.geom_contype[g], m.geom_conaffinity[g] = 2, 1
             elif body == DUPLO_BODY and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_conaffinity[g]:
-                m.geom_contype[g], m.geom_conaffinity[g] = 4, 3
+                m.geom_contype[g], m.geom_conaffinity[g] = 4, duplo_affinity
             elif body == DUPLO_BODY and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER and m.geom_conaffinity[g]:
                 m.geom_contype[g], m.geom_conaffinity[g] = 8, 1
     return m
@@ -280,26 +293,86 @@ def load_bank(path: str = BANK_PATH) -> dict[str, np.ndarray]:
     return bank
 
 
-def load_dm_control_model(maxhullvert: int | None = None) -> mujoco.MjModel:
+def load_dm_control_model(maxhullvert: int | None = None, box_proxies: bool = False) -> mujoco.MjModel:
     """dm_control's compiled MjModel of the task (identical for the 4 tasks: only the reset differs).
 
     maxhullvert: if set, the MJCF is recompiled (MjSpec) with every mesh's convex hull limited to this many
     vertices (dm_control's hulls have 35-230); everything else compiles identically.
+    box_proxies: also recompile with `add_box_proxies` (the robot collides through boxes, not meshes).
     """
     env = make_dm_control_env(TASKS[0], seed=0)
     env.reset()
-    if maxhullvert is None:
+    if maxhullvert is None and not box_proxies:
         return env.physics.model.ptr
     root = env.task.root_entity.mjcf_model
     spec = mujoco.MjSpec.from_string(root.to_xml_string(), assets=root.get_assets())
     for mesh in spec.meshes:
-        mesh.maxhullvert = maxhullvert
+        if maxhullvert is not None:
+            mesh.maxhullvert = maxhullvert
+    if box_proxies:
+        add_box_proxies(spec, spec.compile())
     return spec.compile()
 
 
+def oriented_bounding_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Principal-axis bounding box of points [N, 3] -> (centre [3], axes [3, 3] as columns, half sizes [3])."""
+    mean = points.mean(0)
+    _, _, vt = np.linalg.svd(points - mean, full_matrices=False)
+    axes = vt.T.copy()
+    if np.linalg.det(axes) < 0:  # a rotation, not a reflection
+        axes[:, 2] *= -1
+    local = (points - mean) @ axes
+    lo, hi = local.min(0), local.max(0)
+    return mean + axes @ ((lo + hi) / 2), axes, (hi - lo) / 2
+
+
+def _robot_collision_meshes(m: mujoco.MjModel) -> list[int]:
+    body = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]) or ""  # noqa: E731
+    return [g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+            and body(g).startswith("jaco_arm/") and (m.geom_contype[g] or m.geom_conaffinity[g])]
+
+
+def add_box_proxies(spec: mujoco.MjSpec, compiled: mujoco.MjModel) -> None:
+    """Collision proxies for MJX speed: each robot collision mesh gets an invisible (group 3), massless box
+    that bounds its vertices along their principal axes, with the mesh's contact properties; the mesh keeps
+    drawing but stops colliding.
+
+    Why: MJX-JAX runs one convex-convex (SAT) function per distinct mesh and pair type, 17 groups for the robot's
+    meshes against the floor and the Duplo, and they dominate the step (jaco 46 ms per control step at B=1 and
+    129 ms at B=16 on an H200; docs/BENCHMARKS.md). All boxes share two functions (box-plane, box-box).
+    What it changes: the contact geometry (a box is a superset of the mesh, so contacts start up to the
+    box-hull gap early); measured in docs/ENVIRONMENTS.md ("Collision proxies")."""
+    for g in _robot_collision_meshes(compiled):
+        mesh = compiled.geom_dataid[g]
+        start, count = compiled.mesh_vertadr[mesh], compiled.mesh_vertnum[mesh]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, compiled.geom_quat[g])
+        verts = compiled.geom_pos[g] + compiled.mesh_vert[start:start + count] @ rot.reshape(3, 3).T  # body frame
+        centre, axes, half = oriented_bounding_box(verts)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, axes.flatten())
+        name = mujoco.mj_id2name(compiled, mujoco.mjtObj.mjOBJ_GEOM, g)
+        spec.body(mujoco.mj_id2name(compiled, mujoco.mjtObj.mjOBJ_BODY, compiled.geom_bodyid[g])).add_geom(
+            name=f"{name}_proxy", type=mujoco.mjtGeom.mjGEOM_BOX, size=half, pos=centre, quat=quat, group=3,
+            rgba=[0, 0, 0, 0], density=0, mass=0, meshname="", material="",  # not the class's (fingers' mesh)
+            contype=int(compiled.geom_contype[g]), conaffinity=int(compiled.geom_conaffinity[g]),
+            condim=int(compiled.geom_condim[g]), priority=int(compiled.geom_priority[g]),
+            friction=compiled.geom_friction[g], solref=compiled.geom_solref[g], solimp=compiled.geom_solimp[g],
+            solmix=float(compiled.geom_solmix[g]), margin=float(compiled.geom_margin[g]),
+            gap=float(compiled.geom_gap[g]))
+        spec.geom(name).contype = 0
+        spec.geom(name).conaffinity = 0
+
+
 def build(settings: str = physics_settings.DEFAULT) -> tuple[DomainSpec, mjx.Model]:
-    mj_model = load_dm_control_model(maxhullvert=MAXHULLVERT)
-    mj_model = physics_settings.apply(mjx_model_from_dm_control(mj_model), "jaco", settings)
+    return build_from_options(physics_settings.options("jaco", settings), settings)
+
+
+def build_from_options(opts: physics_settings.Options, settings: str = "custom"):
+    """Jaco with explicit physics options (used to measure candidate settings)."""
+    mj_model = load_dm_control_model(maxhullvert=MAXHULLVERT, box_proxies=opts.box_proxies)
+    mj_model = physics_settings.apply_options(
+        mjx_model_from_dm_control(mj_model, duplo_contacts=opts.duplo_contacts), opts)
     observe, reward = make_observe_and_reward(mj_model)
     bank = load_bank()
     bank_qpos = jnp.asarray(bank["qpos"], jnp.float32)  # [4, N, nq]

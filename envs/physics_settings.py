@@ -26,6 +26,8 @@ class Options:
     ls_iterations: int | None = None
     eulerdamp: bool = True
     prune_contacts: bool = False  # quadruped only: toes + torso vs floor (Playground PR #122)
+    box_proxies: bool = False  # jaco only: the robot collides through boxes, not meshes (envs/jaco.py)
+    duplo_contacts: str = "robot"  # jaco only: "robot" or "hand" (which robot meshes touch the Duplo)
 
 
 _DMC = Options()

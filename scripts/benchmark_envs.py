@@ -58,6 +58,10 @@ CANDIDATES = {
         "4/4, pruned": O(4, 4, prune_contacts=True),
         "4/2, pruned": O(4, 2, prune_contacts=True),
     },
+    "jaco": {  # speed only (--only); contact parity: scripts/jaco_contact_parity.py
+        "4/8, hand-Duplo pairs": O(4, 8, eulerdamp=False, duplo_contacts="hand"),
+        "4/8, box proxies": O(4, 8, eulerdamp=False, box_proxies=True),
+    },
 }
 
 

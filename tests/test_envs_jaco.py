@@ -93,6 +93,46 @@ def test_model_changes_are_explicit():
         np.testing.assert_array_equal(getattr(m, name), getattr(m0, name), err_msg=name)
 
 
+def _body(m, g):
+    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]) or ""
+
+
+def test_hand_only_duplo_contacts_drop_the_arm_link_pairs():
+    m0 = jaco.load_dm_control_model(jaco.MAXHULLVERT)
+    full = set(jaco.collision_pairs(jaco.mjx_model_from_dm_control(m0)))
+    hand = set(jaco.collision_pairs(jaco.mjx_model_from_dm_control(m0, duplo_contacts="hand")))
+    dropped = full - hand
+    assert hand < full and len(dropped) == 6  # base and links 1-5 against the Duplo base box
+    for pair in dropped:
+        bodies = sorted(_body(m0, g) for g in pair)
+        assert bodies[0] == jaco.DUPLO_BODY and not bodies[1].startswith("jaco_arm/jaco_hand/"), bodies
+    with pytest.raises(ValueError, match="robot"):
+        jaco.mjx_model_from_dm_control(m0, duplo_contacts="arm")
+
+
+def test_box_proxies_bound_the_meshes_and_change_nothing_else():
+    m0 = jaco.load_dm_control_model(jaco.MAXHULLVERT)
+    m = jaco.load_dm_control_model(jaco.MAXHULLVERT, box_proxies=True)
+    for name in ("body_mass", "body_inertia", "body_ipos", "qpos0", "dof_armature", "actuator_gainprm"):
+        np.testing.assert_array_equal(getattr(m, name), getattr(m0, name), err_msg=name)
+    meshes = jaco._robot_collision_meshes(m0)
+    assert not jaco._robot_collision_meshes(m)  # the meshes only draw now
+    for g in meshes:
+        name = mujoco.mj_id2name(m0, mujoco.mjtObj.mjOBJ_GEOM, g)
+        p = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{name}_proxy")
+        assert m.geom_type[p] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_group[p] == 3
+        assert m.geom_bodyid[p] == m0.geom_bodyid[g] and m.geom_contype[p] == m0.geom_contype[g]
+        # Every mesh vertex, in the body frame, lies inside its box.
+        mesh = m0.geom_dataid[g]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m0.geom_quat[g])
+        verts = m0.geom_pos[g] + m0.mesh_vert[m0.mesh_vertadr[mesh]:][:m0.mesh_vertnum[mesh]] @ rot.reshape(3, 3).T
+        box_rot = np.zeros(9)
+        mujoco.mju_quat2Mat(box_rot, m.geom_quat[p])
+        local = (verts - m.geom_pos[p]) @ box_rot.reshape(3, 3)
+        assert np.all(np.abs(local) <= m.geom_size[p] + 1e-6)
+
+
 def test_reset_matches_dm_control(env, reference, rollout):
     obs0, rew0, _, _ = rollout
     assert obs0.shape == (8, jaco.OBS_DIM)
@@ -181,3 +221,26 @@ def test_reward_near_the_target(env):
         data = mujoco.mjx.put_data(env.mj_model, physics.data.ptr)
         reward = float(env._reward(data, jnp.asarray(2, jnp.int32)))
         np.testing.assert_allclose(reward, dm_env.task.get_reward(physics), atol=1e-5, rtol=1e-4)
+
+
+def test_mjx_model_in_contact_is_closer_to_dm_control_than_no_contacts():
+    """scripts/jaco_contact_parity.py on a few episodes (MuJoCo C only): from states where the robot touches the
+    floor or the brick, one control step of the MJX model (in C) lands nearer dm_control's than a model without the
+    robot's contacts, and the hand-only Duplo contacts change nothing there."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scripts" / "jaco_contact_parity.py"
+    spec = importlib.util.spec_from_file_location("jaco_contact_parity", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    ref = jaco.load_dm_control_model()
+    states = [s[:3] for s in script.contact_states(ref, episodes=12, hold=25, max_states=60, seed=0)]
+    assert len(states) >= 20
+    ref_next = np.stack([script.one_step(ref, *s)[0] for s in states])
+    models = script.candidate_models()
+    err = {name: np.abs(np.stack([script.one_step(m, *s)[0] for s in states]) - ref_next)[:, :6].max(-1).mean()
+           for name, m in models.items()}
+    names = list(models)  # mesh, hand-only, box proxies, contacts off
+    assert err[names[0]] < 0.7 * err[names[3]], err
+    assert err[names[1]] == err[names[0]], err
