@@ -5,7 +5,8 @@ solver iterations, per domain, to the cheapest measured values whose parity rows
 the more expensive settings to every digit shown by `scripts/benchmark_envs.py --parity` (docs/ENVIRONMENTS.md has
 the tables). The line-search count matters most: MJX runs all `ls_iterations` line-search steps under vmap (a scan
 of lax.cond), while the Newton loop can stop early. Quadruped under
-"fast" also prunes its contacts to toes + torso vs floor (envs/quadruped.py). eulerdamp stays on: it only
+"fast" also prunes its contacts to toes + torso vs floor (envs/quadruped.py); jaco under "fast" lets only the hand
+and fingers touch the Duplo (envs/jaco.py). eulerdamp stays on: it only
 matters with joint damping (walker, quadruped have some) and turning it off cost parity for no measurable speed
 on CPU.
 
@@ -34,7 +35,9 @@ _DMC = Options()
 _FAST = {
     "walker": Options(iterations=8, ls_iterations=5),
     "quadruped": Options(iterations=4, ls_iterations=4, prune_contacts=True),
-    "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False),
+    # jaco: only the hand and fingers collide with the Duplo (same contact parity, 1.65x faster on CPU at B=16;
+    # docs/ENVIRONMENTS.md "Jaco in contact").
+    "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False, duplo_contacts="hand"),
 }
 
 

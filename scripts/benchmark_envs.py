@@ -59,7 +59,7 @@ CANDIDATES = {
         "4/2, pruned": O(4, 2, prune_contacts=True),
     },
     "jaco": {  # speed only (--only); contact parity: scripts/jaco_contact_parity.py
-        "4/8, hand-Duplo pairs": O(4, 8, eulerdamp=False, duplo_contacts="hand"),
+        "4/8, all robot-Duplo pairs": O(4, 8, eulerdamp=False),  # `fast` before 2026-12-15 (sixth session)
         "4/8, box proxies": O(4, 8, eulerdamp=False, box_proxies=True),
     },
 }

@@ -108,6 +108,9 @@ def test_hand_only_duplo_contacts_drop_the_arm_link_pairs():
         assert bodies[0] == jaco.DUPLO_BODY and not bodies[1].startswith("jaco_arm/jaco_hand/"), bodies
     with pytest.raises(ValueError, match="robot"):
         jaco.mjx_model_from_dm_control(m0, duplo_contacts="arm")
+    # "fast" (the default) uses the hand-only set; "dmc" keeps every pair.
+    assert len(jaco.collision_pairs(jaco.build("fast")[0].mj_model)) == 30
+    assert len(jaco.collision_pairs(jaco.build("dmc")[0].mj_model)) == 36
 
 
 def test_box_proxies_bound_the_meshes_and_change_nothing_else():
