@@ -30,3 +30,14 @@ def test_flags_preset_and_hparams():
 def test_bad_hparam_is_a_clear_error():
     with pytest.raises(SystemExit, match="key=value"):
         cli.parse("test", ["--hparam", "no_equals_sign"])
+
+
+def test_smoke_preset_with_jaco_fine_tunes_a_jaco_task():
+    from urlb_jax import cli
+
+    cfg, _ = cli.parse("test", ["--preset", "smoke", "--domain", "jaco"])
+    assert cfg.finetune_tasks == ("reach_top_left",)
+    cfg, _ = cli.parse("test", ["--preset", "smoke", "--domain", "quadruped"])
+    assert cfg.finetune_tasks == ("stand",)  # quadruped has a stand task: kept
+    cfg, _ = cli.parse("test", ["--preset", "smoke", "--domain", "jaco", "--finetune-tasks", "reach_top_right"])
+    assert cfg.finetune_tasks == ("reach_top_right",)

@@ -25,6 +25,15 @@ def _parse_hparam(text: str):
         return k, v
 
 
+def _tasks_for_domain(cfg: config_lib.PipelineConfig, default: config_lib.PipelineConfig):
+    """The smoke presets fine-tune walker's `stand`; with another --domain and no --finetune-tasks, that becomes
+    the domain's first task when the domain has no `stand` (jaco), so `--preset smoke --domain jaco` runs."""
+    domain_tasks = config_lib.DOMAINS.get(cfg.domain, ())  # an unknown domain is reported by validate()
+    if domain_tasks and cfg.finetune_tasks == default.finetune_tasks and any(t not in domain_tasks for t in cfg.finetune_tasks):
+        return dataclasses.replace(cfg, finetune_tasks=domain_tasks[:1])
+    return cfg
+
+
 def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.PipelineConfig, argparse.Namespace]:
     """`--preset {paper,smoke,paper-pixels,smoke-pixels}` picks the defaults; every PipelineConfig field is then a flag
     (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
@@ -44,6 +53,7 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
     cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
                    + "\n\nAlso: --preset {paper,smoke,paper-pixels,smoke-pixels} (defaults), --out DIR, --hparam key=value, --import MODULE,"
                    " --no-progress.")
+    cfg = _tasks_for_domain(cfg, default)
     if known.hparam:
         hp = dict(cfg.method_hparams)
         hp.update(_parse_hparam(h) for h in known.hparam)
