@@ -1,7 +1,7 @@
 """Renderer throughput: frames/s of jit(vmap(render)) per domain and batch size (URLB camera, 84x84).
 
     python scripts/benchmark_render.py                                  # walker, quadruped, jaco; B = 1, 64, 1024
-    python scripts/benchmark_render.py --domains walker --batches 1 64 --no-shadows --no-reflections
+    python scripts/benchmark_render.py --domains walker --batches 1 64 --no-shadows
 
 States come from the env's own reset distribution (vmapped), rendering only is timed (after compilation,
 median of --repeats timed calls, block_until_ready).
@@ -74,17 +74,18 @@ def main():
     p.add_argument("--batches", nargs="+", type=int, default=[1, 64, 1024])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--no-shadows", action="store_true")
-    p.add_argument("--no-reflections", action="store_true")
+    p.add_argument("--reflections", action="store_true",
+                   help="also trace floor reflections (off in the pixel env, envs/pixels.py; on before 2026-12-15)")
     p.add_argument("--out", default=None, help="also write the markdown table to this file")
     a = p.parse_args()
     lines = [f"device: {jax.devices()[0].device_kind}; 84x84; shadows {not a.no_shadows}; "
-             f"reflections {not a.no_reflections}", "",
+             f"reflections {a.reflections}", "",
              "| domain | batch | compile s | ms/batch | frames/s |", "|---|---|---|---|---|"]
     for domain in a.domains:
         # The table is saved after every row, so a run cut by a time limit keeps the rows it finished.
         save_partial = lambda rows, done=list(lines): tables.save("\n".join(done + rows), a.out)  # noqa: E731
         lines += bench(domain, a.batches, a.repeats, on_row=save_partial, shadows=not a.no_shadows,
-                       reflections=not a.no_reflections)
+                       reflections=a.reflections)
     table = "\n".join(lines)
     tables.emit(table, a.out)
 
