@@ -326,7 +326,8 @@ def oriented_bounding_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return mean + axes @ ((lo + hi) / 2), axes, (hi - lo) / 2
 
 
-def _robot_collision_meshes(m: mujoco.MjModel) -> list[int]:
+def robot_collision_meshes(m: mujoco.MjModel) -> list[int]:
+    """The robot's mesh geoms that collide (arm links, hand, fingers)."""
     body = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]) or ""  # noqa: E731
     return [g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
             and body(g).startswith("jaco_arm/") and (m.geom_contype[g] or m.geom_conaffinity[g])]
@@ -341,8 +342,8 @@ def add_box_proxies(spec: mujoco.MjSpec, compiled: mujoco.MjModel) -> None:
     meshes against the floor and the Duplo, and they dominate the step (jaco 46 ms per control step at B=1 and
     129 ms at B=16 on an H200; docs/BENCHMARKS.md). All boxes share two functions (box-plane, box-box).
     What it changes: the contact geometry (a box is a superset of the mesh, so contacts start up to the
-    box-hull gap early); measured in docs/ENVIRONMENTS.md ("Collision proxies")."""
-    for g in _robot_collision_meshes(compiled):
+    box-hull gap early); measured in docs/ENVIRONMENTS.md ("Jaco in contact"): rejected, kept to rerun that measurement."""
+    for g in robot_collision_meshes(compiled):
         mesh = compiled.geom_dataid[g]
         start, count = compiled.mesh_vertadr[mesh], compiled.mesh_vertnum[mesh]
         rot = np.zeros(9)

@@ -79,7 +79,7 @@ def candidate_models() -> dict[str, mujoco.MjModel]:
     hand = jaco.mjx_model_from_dm_control(jaco.load_dm_control_model(jaco.MAXHULLVERT), duplo_contacts="hand")
     boxes = jaco.mjx_model_from_dm_control(jaco.load_dm_control_model(jaco.MAXHULLVERT, box_proxies=True))
     no_contact = copy.deepcopy(mesh)
-    for g in jaco._robot_collision_meshes(no_contact):
+    for g in jaco.robot_collision_meshes(no_contact):
         no_contact.geom_contype[g] = no_contact.geom_conaffinity[g] = 0
     return {"MJX model, 32-vertex mesh hulls": mesh, "... with only the hand against the Duplo": hand,
             "MJX model, box proxies": boxes,

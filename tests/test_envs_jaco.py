@@ -118,8 +118,8 @@ def test_box_proxies_bound_the_meshes_and_change_nothing_else():
     m = jaco.load_dm_control_model(jaco.MAXHULLVERT, box_proxies=True)
     for name in ("body_mass", "body_inertia", "body_ipos", "qpos0", "dof_armature", "actuator_gainprm"):
         np.testing.assert_array_equal(getattr(m, name), getattr(m0, name), err_msg=name)
-    meshes = jaco._robot_collision_meshes(m0)
-    assert not jaco._robot_collision_meshes(m)  # the meshes only draw now
+    meshes = jaco.robot_collision_meshes(m0)
+    assert not jaco.robot_collision_meshes(m)  # the meshes only draw now
     for g in meshes:
         name = mujoco.mj_id2name(m0, mujoco.mjtObj.mjOBJ_GEOM, g)
         p = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{name}_proxy")
