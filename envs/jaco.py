@@ -342,7 +342,8 @@ def add_box_proxies(spec: mujoco.MjSpec, compiled: mujoco.MjModel) -> None:
     meshes against the floor and the Duplo, and they dominate the step (jaco 46 ms per control step at B=1 and
     129 ms at B=16 on an H200; docs/BENCHMARKS.md). All boxes share two functions (box-plane, box-box).
     What it changes: the contact geometry (a box is a superset of the mesh, so contacts start up to the
-    box-hull gap early); measured in docs/ENVIRONMENTS.md ("Jaco in contact"): rejected, kept to rerun that measurement."""
+    box-hull gap early); measured in docs/ENVIRONMENTS.md ("Jaco in contact"): rejected, kept to rerun that
+    measurement."""
     for g in robot_collision_meshes(compiled):
         mesh = compiled.geom_dataid[g]
         start, count = compiled.mesh_vertadr[mesh], compiled.mesh_vertnum[mesh]
