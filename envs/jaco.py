@@ -333,6 +333,11 @@ def robot_collision_meshes(m: mujoco.MjModel) -> list[int]:
             and body(g).startswith("jaco_arm/") and (m.geom_contype[g] or m.geom_conaffinity[g])]
 
 
+def _solmix_of(compiled: mujoco.MjModel, g: int) -> dict:
+    """The geom's solmix as a keyword for `add_geom`, or nothing: MuJoCo 4.1 removed solmix from models and specs."""
+    return {"solmix": float(compiled.geom_solmix[g])} if hasattr(compiled, "geom_solmix") else {}
+
+
 def add_box_proxies(spec: mujoco.MjSpec, compiled: mujoco.MjModel) -> None:
     """Collision proxies for MJX speed: each robot collision mesh gets an invisible (group 3), massless box
     that bounds its vertices along their principal axes, with the mesh's contact properties; the mesh keeps
@@ -360,8 +365,7 @@ def add_box_proxies(spec: mujoco.MjSpec, compiled: mujoco.MjModel) -> None:
             contype=int(compiled.geom_contype[g]), conaffinity=int(compiled.geom_conaffinity[g]),
             condim=int(compiled.geom_condim[g]), priority=int(compiled.geom_priority[g]),
             friction=compiled.geom_friction[g], solref=compiled.geom_solref[g], solimp=compiled.geom_solimp[g],
-            solmix=float(compiled.geom_solmix[g]), margin=float(compiled.geom_margin[g]),
-            gap=float(compiled.geom_gap[g]))
+            margin=float(compiled.geom_margin[g]), gap=float(compiled.geom_gap[g]), **_solmix_of(compiled, g))
         spec.geom(name).contype = 0
         spec.geom(name).conaffinity = 0
 
