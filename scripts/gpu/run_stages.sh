@@ -61,9 +61,9 @@ for s in "$@"; do
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-15 (H200), jaco fast, 4 at a time: 491 s to compile; 46.4 ms/step at B=1, 129 ms at B=16 (so ~33 s at
-    # B=4096, an extrapolation: hence 5 steps, 1 repeat). If the limit cuts it, send it again on the warm machine:
+    # B=4096, an extrapolation: hence 3 steps, 1 repeat). If the limit cuts it, send it again on the warm machine:
     # the compiles come from the cache. envs_jaco_pairs times the old fast (all robot-Duplo pairs) beside today's.
-    envs_jaco) stage envs_jaco 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 1 16 256 4096 --steps 5 --repeats 1 --compile-workers 4 ;;
+    envs_jaco) stage envs_jaco 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 1 16 256 4096 --steps 3 --repeats 1 --compile-workers 4 ;;
     envs_jaco_pairs) stage envs_jaco_pairs 570 python scripts/benchmark_envs.py --domains jaco --settings fast --only "all robot" --batch-sizes 1 16 --steps 5 --repeats 2 --compile-workers 4 ;;
     render) stage render 150 python scripts/benchmark_render.py ;;
     # A 10-seed walker chunk (16k frames per seed, 8k updates) is ~35 s (estimate: 1,000 B=160 steps + 8k vmapped
