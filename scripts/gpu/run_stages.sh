@@ -65,6 +65,9 @@ for s in "$@"; do
     # the compiles come from the cache. envs_jaco_pairs times the old fast (all robot-Duplo pairs) beside today's.
     envs_jaco) stage envs_jaco 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 1 16 256 4096 --steps 3 --repeats 1 --compile-workers 4 ;;
     envs_jaco_pairs) stage envs_jaco_pairs 570 python scripts/benchmark_envs.py --domains jaco --settings fast --only "all robot" --batch-sizes 1 16 --steps 5 --repeats 2 --compile-workers 4 ;;
+    # Is jaco's ~430 s GPU compile XLA's GEMM autotuning? One B=16 compile with autotuning off, beside envs_jaco's
+    # B=16 row (on CPU the analogous deep-chain blow-up was the fusion emitters: ../shared/MJX.md).
+    envs_jaco_autotune0) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0" stage envs_jaco_autotune0 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 --steps 3 --repeats 2 ;;
     render) stage render 150 python scripts/benchmark_render.py ;;
     # A 10-seed walker chunk (16k frames per seed, 8k updates) is ~35 s (estimate: 1,000 B=160 steps + 8k vmapped
     # updates); with init and the first chunk, ~50 s per method after the compiles, so the methods take two calls.
