@@ -226,17 +226,36 @@ def test_reward_near_the_target(env):
         np.testing.assert_allclose(reward, dm_env.task.get_reward(physics), atol=1e-5, rtol=1e-4)
 
 
+def _load_script(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "scripts" / f"{name}.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
+def test_model_change_table_away_from_contact():
+    """scripts/jaco_model_changes.py (MuJoCo C only), 1 reset per task, 10 control steps: dropping the ring
+    cylinders changes nothing away from contact (they are massless), each later change stays within the
+    tolerances docs/ENVIRONMENTS.md reports, and the hand-only Duplo contacts equal the full pairs there."""
+    script = _load_script("jaco_model_changes")
+    rows = list(script.errors(script.cumulative_models(), script.starts(1), steps=10, seed=0).values())
+    assert len(rows) == 8
+    assert all(rows[i][c] == 0 for i in (0, 1) for c in ("arm qpos", "finger qpos", "Duplo qpos", "qvel"))
+    for r in rows[2:6]:  # noslip off .. pyramidal: ~5e-5 rad of frictionloss drift
+        assert 0 < r["arm qpos"] < 1e-3 and r["finger qpos"] < 1e-3 and r["pinch pos"] < 1e-3
+    for r in rows[6:]:  # fast solver settings
+        assert r["arm qpos"] < 1e-2 and r["finger qpos"] < 2e-2 and r["pinch pos"] < 1e-2
+    assert {k: v for k, v in rows[6].items() if k != "ms"} == {k: v for k, v in rows[7].items() if k != "ms"}
+
+
 def test_mjx_model_in_contact_is_closer_to_dm_control_than_no_contacts():
     """scripts/jaco_contact_parity.py on a few episodes (MuJoCo C only): from states where the robot touches the
     floor or the brick, one control step of the MJX model (in C) lands nearer dm_control's than a model without the
     robot's contacts, and the hand-only Duplo contacts change nothing there."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).parents[1] / "scripts" / "jaco_contact_parity.py"
-    spec = importlib.util.spec_from_file_location("jaco_contact_parity", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _load_script("jaco_contact_parity")
     ref = jaco.load_dm_control_model()
     states = [s[:3] for s in script.contact_states(ref, episodes=12, hold=25, max_states=60, seed=0)]
     assert len(states) >= 20
