@@ -53,6 +53,8 @@ FINGER_JOINTS = tuple(f"jaco_arm/jaco_hand/finger_{i}" for i in range(1, 4))
 PINCH_SITE = "jaco_arm/jaco_hand/pinchsite"
 DUPLO_BODY = "duplo2x4/"
 DUPLO_SENSORS = ("angular_velocity", "linear_velocity", "orientation", "position")  # composer's obs order
+# qpos layout of the compiled model: 6 arm hinges, 3 fingers, then the Duplo's free joint (pos 3 + quat 4).
+QPOS_ARM, QPOS_FINGERS, QPOS_DUPLO_POS, QPOS_DUPLO = slice(0, 6), slice(6, 9), slice(9, 12), slice(9, 16)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -129,7 +131,7 @@ def flat_observation(observation: collections.OrderedDict) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------
 # MJX model
 # ---------------------------------------------------------------------------------------------------------
-def _ring_geoms(mj_model: mujoco.MjModel) -> list[int]:
+def ring_geoms(mj_model: mujoco.MjModel) -> list[int]:
     """The arm's/hand's cylinder geoms (the 6 mass-0 'ring' collision cylinders)."""
     rings = []
     for g in range(mj_model.ngeom):
@@ -163,7 +165,7 @@ def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic
     The mesh hulls are limited separately, at compile time: `load_dm_control_model(maxhullvert=MAXHULLVERT)`.
     """
     m = copy.deepcopy(mj_model)
-    for g in _ring_geoms(m):
+    for g in ring_geoms(m):
         m.geom_contype[g] = 0
         m.geom_conaffinity[g] = 0
     m.opt.noslip_iterations = 0
@@ -280,6 +282,12 @@ def make_observe_and_reward(mj_model: mujoco.MjModel):
         return tolerance(dist, bounds=(0.0, _TARGET_RADIUS), margin=_TARGET_RADIUS)
 
     return observe, reward
+
+
+def ctrl_from_action(mj_model: mujoco.MjModel, action: np.ndarray) -> np.ndarray:
+    """URLB's action scaling for MuJoCo C rollouts: [-1, 1] -> the actuators' ctrlrange (as Env.scale_action)."""
+    low, high = mj_model.actuator_ctrlrange[:, 0], mj_model.actuator_ctrlrange[:, 1]
+    return low + (high - low) * (action + 1) / 2
 
 
 def load_bank(path: str = BANK_PATH) -> dict[str, np.ndarray]:

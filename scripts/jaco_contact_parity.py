@@ -43,7 +43,6 @@ def contact_states(ref: mujoco.MjModel, episodes: int, hold: int, max_states: in
     """(qpos, qvel, ctrl, touched) of reference states in which a robot geom penetrates the floor or the Duplo."""
     bank = jaco.load_bank()
     rng = np.random.default_rng(seed)
-    low, high = ref.actuator_ctrlrange[:, 0], ref.actuator_ctrlrange[:, 1]
     d = mujoco.MjData(ref)
     states = []
     for ep in range(episodes):
@@ -54,7 +53,7 @@ def contact_states(ref: mujoco.MjModel, episodes: int, hold: int, max_states: in
         for t in range(jaco.EPISODE_FRAMES):
             if t % hold == 0:
                 action = rng.uniform(-1, 1, ref.nu)
-            ctrl = low + (high - low) * (action + 1) / 2  # URLB's action scaling
+            ctrl = jaco.ctrl_from_action(ref, action)
             touched = _robot_contacts(ref, d)
             if touched:
                 states.append((d.qpos.copy(), d.qvel.copy(), ctrl.copy(), touched))
@@ -98,9 +97,6 @@ def main():
     states = contact_states(ref, a.episodes, a.hold, a.max_states, a.seed)
     if not states:
         raise SystemExit("no contact state found; raise --episodes or --hold")
-    arm = slice(0, 6)  # arm hinge qpos/qvel come first; then the 3 fingers, then the Duplo's free joint
-    fingers = slice(6, 9)
-    duplo_pos = slice(9, 12)
     n_duplo = sum("Duplo" in s[3] for s in states)
     states = [s[:3] for s in states]
     ref_next = [one_step(ref, *s) for s in states]
@@ -115,8 +111,10 @@ def main():
         err_q = np.abs(np.stack([n[0] for n in nxt]) - np.stack([r[0] for r in ref_next]))
         err_v = np.abs(np.stack([n[1] for n in nxt]) - np.stack([r[1] for r in ref_next]))
         cell = lambda e: f"{e.max():.2g} ({e.max(-1).mean():.2g})"  # noqa: E731
-        lines.append(f"| {name} | {cell(err_q[:, arm])} | {cell(err_q[:, fingers])} | {cell(err_q[:, duplo_pos])} "
-                     f"| {cell(err_v[:, arm])} | {cell(err_v[:, 9:])} |")
+        # The hinges' qvel share their qpos indices; the Duplo's 6 dofs follow them.
+        lines.append(f"| {name} | {cell(err_q[:, jaco.QPOS_ARM])} | {cell(err_q[:, jaco.QPOS_FINGERS])} "
+                     f"| {cell(err_q[:, jaco.QPOS_DUPLO_POS])} | {cell(err_v[:, jaco.QPOS_ARM])} "
+                     f"| {cell(err_v[:, 9:])} |")
         print(lines[-1], flush=True)
     tables.emit("\n".join(lines), a.out)
 

@@ -26,15 +26,12 @@ import numpy as np  # noqa: E402
 from envs import jaco, physics_settings  # noqa: E402
 from urlb_jax import tables  # noqa: E402
 
-# qpos: 6 arm hinges, 3 fingers, then the Duplo's free joint (pos + quat).
-ARM, FINGERS, DUPLO = slice(0, 6), slice(6, 9), slice(9, 16)
-
 
 def cumulative_models() -> dict[str, mujoco.MjModel]:
     """dm_control's model, then each change of the MJX model on top of the previous ones (row name -> model)."""
     ref = jaco.load_dm_control_model()
     rings_off = copy.deepcopy(ref)
-    for g in jaco._ring_geoms(rings_off):
+    for g in jaco.ring_geoms(rings_off):
         rings_off.geom_contype[g] = rings_off.geom_conaffinity[g] = 0
     no_noslip = copy.deepcopy(rings_off)
     no_noslip.opt.noslip_iterations = 0
@@ -84,18 +81,16 @@ def rollout(m: mujoco.MjModel, qpos, qvel, ctrls: np.ndarray) -> tuple[dict[str,
 def errors(models: dict[str, mujoco.MjModel], start_states, steps: int, seed: int) -> dict[str, dict[str, float]]:
     """Row name -> {column: max abs error against the first model, "ms": C ms per control step}."""
     ref = next(iter(models.values()))
-    low, high = ref.actuator_ctrlrange[:, 0], ref.actuator_ctrlrange[:, 1]
     rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1, 1, (len(start_states), steps, ref.nu))
-    ctrls = low + (high - low) * (actions + 1) / 2  # URLB's action scaling
+    ctrls = jaco.ctrl_from_action(ref, rng.uniform(-1, 1, (len(start_states), steps, ref.nu)))
     ref_runs = [rollout(ref, *s, c)[0] for s, c in zip(start_states, ctrls)]
     rows = {}
     for name, m in models.items():
         runs = [rollout(m, *s, c) for s, c in zip(start_states, ctrls)]
         err = lambda key, cols=slice(None): max(  # noqa: E731
             float(np.abs(r[key][:, cols] - ref_r[key][:, cols]).max()) for (r, _), ref_r in zip(runs, ref_runs))
-        rows[name] = {"arm qpos": err("qpos", ARM), "finger qpos": err("qpos", FINGERS),
-                      "Duplo qpos": err("qpos", DUPLO), "qvel": err("qvel"), "pinch pos": err("pinch"),
+        rows[name] = {"arm qpos": err("qpos", jaco.QPOS_ARM), "finger qpos": err("qpos", jaco.QPOS_FINGERS),
+                      "Duplo qpos": err("qpos", jaco.QPOS_DUPLO), "qvel": err("qvel"), "pinch pos": err("pinch"),
                       "ms": 1e3 * float(np.mean([s for _, s in runs]))}
     return rows
 

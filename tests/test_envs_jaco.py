@@ -85,7 +85,7 @@ def test_model_changes_are_explicit():
     m = jaco.mjx_model_from_dm_control(m0)
     assert len(jaco.collision_pairs(m0)) == 185  # SPEC §1.5
     assert len(jaco.collision_pairs(m)) == 36  # 13 mesh-plane, 1 box-plane, 8 cyl-plane, 14 box-mesh
-    assert len(jaco._ring_geoms(m0)) == 6 and not jaco._ring_geoms(m)
+    assert len(jaco.ring_geoms(m0)) == 6 and not jaco.ring_geoms(m)
     assert m.opt.noslip_iterations == 0 and m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     # Nothing else changed: masses, inertias, joints, actuators are the dm_control model's.
     for name in ("body_mass", "body_inertia", "dof_armature", "dof_frictionloss", "actuator_gainprm",
