@@ -74,7 +74,7 @@ for s in "$@"; do
     pipe_methods_a) stage pipe_methods_a 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt --seeds 10 --compile-workers 5 ;;
     pipe_methods_b) stage pipe_methods_b 560 python scripts/benchmark_pipeline.py --domain walker --methods proto smm diayn aps --seeds 10 --compile-workers 4 ;;
     pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --compile-workers 2 ;;
-    pipe_pixels) stage pipe_pixels 400 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000 ;;
+    pipe_pixels) stage pipe_pixels 400 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 20000 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
     scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;
