@@ -113,18 +113,38 @@ def _plane_t(o, d, s):
     return _valid(t, (o[..., 2] > 0) & (d[..., 2] < 0) & inside)  # one-sided, like MuJoCo's planes
 
 
-def _hull_t(o, d, planes):
+def _hull_t(o, d, planes, faces_per_step: int = 23):
     """Convex polytope {x: n.x + e <= 0 for every face} (planes [G, F, 4] = (n, e); padding faces n = 0,
-    e = -1 constrain nothing): the ray's entry distance (Kay-Kajiya slabs over the faces)."""
-    n, e = planes[..., :3], planes[..., 3]
-    s = jnp.einsum("...gj,gfj->...gf", o, n) + e  # [R|1, G, F]
-    den = jnp.einsum("rgj,gfj->rgf", d, n)  # [R, G, F]
-    par = jnp.abs(den) < 1e-12
-    t = -s / jnp.where(par, 1.0, den)
-    t_in = jnp.max(jnp.where(~par & (den < 0), t, -_INF), -1)
-    t_out = jnp.min(jnp.where(~par & (den > 0), t, _INF), -1)
-    outside_parallel = jnp.any(par & (s > 0), -1)
-    return _valid(t_in, (t_in <= t_out) & ~outside_parallel)
+    e = -1 constrain nothing): the ray's entry distance (Kay-Kajiya slabs over the faces).
+
+    Memory: all faces at once makes [R, G, F] intermediates (jaco: 7056 x 14 x 92 floats per image), which ran
+    the GPU out of memory from 512 images on; a scan over blocks of `faces_per_step` faces keeps running
+    entry/exit distances [R, G] and [R, G, faces_per_step] temporaries. The dot products over xyz are written
+    out elementwise so that XLA fuses each block into its reductions."""
+    G, F = planes.shape[:2]
+    k = min(faces_per_step, F)
+    pad = -F % k  # padding faces constrain nothing
+    planes = jnp.concatenate([planes, jnp.broadcast_to(jnp.asarray([0.0, 0, 0, -1]), (G, pad, 4))], 1)
+    blocks = jnp.moveaxis(planes.reshape(G, -1, k, 4), 1, 0)  # [F/k, G, k, 4]
+
+    def block(carry, p):
+        t_in, t_out, outside = carry
+        n, e = p[..., :3], p[..., 3]
+
+        def dot(v):  # v [R|1, G, 3] -> [R|1, G, k]
+            return sum(v[..., :, None, j] * n[..., j] for j in range(3))
+
+        s, den = dot(o) + e, dot(d)
+        par = jnp.abs(den) < 1e-12
+        t = -s / jnp.where(par, 1.0, den)
+        t_in = jnp.maximum(t_in, jnp.max(jnp.where(~par & (den < 0), t, -_INF), -1))
+        t_out = jnp.minimum(t_out, jnp.min(jnp.where(~par & (den > 0), t, _INF), -1))
+        return (t_in, t_out, outside | jnp.any(par & (s > 0), -1)), None
+
+    shape = d.shape[:-1]  # [R, G]
+    init = (jnp.full(shape, -_INF), jnp.full(shape, _INF), jnp.zeros(shape, bool))
+    (t_in, t_out, outside), _ = jax.lax.scan(block, init, blocks)
+    return _valid(t_in, (t_in <= t_out) & ~outside)
 
 
 def hull_planes(vertices: np.ndarray, max_vertices: int = HULL_VERTICES) -> np.ndarray:

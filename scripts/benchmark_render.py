@@ -43,6 +43,12 @@ def posed_data(env, key, batch: int):
     return jax.jit(jax.vmap(one))(jax.random.split(key, batch))  # one compile, not op by op
 
 
+def _temp_mb(compiled) -> float:
+    """XLA's temporary buffer size of a compiled call in MB (NaN where the backend does not report it)."""
+    stats = compiled.memory_analysis()
+    return stats.temp_size_in_bytes / 1e6 if stats is not None else float("nan")
+
+
 def bench(domain: str, batches, repeats: int, on_row=None, **options):
     env = registry.make(registry.PRIMAL_TASKS[domain])
     render = make_renderer(env.mj_model, CAMERAS[domain], 84, 84, **options)
@@ -51,18 +57,20 @@ def bench(domain: str, batches, repeats: int, on_row=None, **options):
     for b in batches:
         data = posed_data(env, jax.random.key(0), b)
         t0 = time.perf_counter()
-        fn(data).block_until_ready()
+        compiled = fn.lower(data).compile()
+        compiled(data).block_until_ready()
         compile_s = time.perf_counter() - t0
+        temp_mb = _temp_mb(compiled)
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            fn(data).block_until_ready()
+            compiled(data).block_until_ready()
             times.append(time.perf_counter() - t0)
         t = float(np.median(times))
         print(f"{domain:10s} B={b:5d}  {t * 1e3:9.2f} ms/batch  {b / t:10.0f} frames/s  "
-              f"(compile {compile_s:.1f} s, {len(render.scene.geoms)} geoms, {jax.devices()[0].platform})",
-              flush=True)
-        rows.append(f"| {domain} | {b} | {compile_s:.1f} | {t * 1e3:.2f} | {b / t:,.0f} |")
+              f"(compile {compile_s:.1f} s, XLA temp {temp_mb:.0f} MB, {len(render.scene.geoms)} geoms, "
+              f"{jax.devices()[0].platform})", flush=True)
+        rows.append(f"| {domain} | {b} | {compile_s:.1f} | {t * 1e3:.2f} | {b / t:,.0f} | {temp_mb:,.0f} |")
         if on_row:
             on_row(rows)
     return rows
@@ -80,7 +88,7 @@ def main():
     a = p.parse_args()
     lines = [f"device: {jax.devices()[0].device_kind}; 84x84; shadows {not a.no_shadows}; "
              f"reflections {a.reflections}", "",
-             "| domain | batch | compile s | ms/batch | frames/s |", "|---|---|---|---|---|"]
+             "| domain | batch | compile s | ms/batch | frames/s | XLA temp MB |", "|---|---|---|---|---|---|"]
     for domain in a.domains:
         # The table is saved after every row, so a run cut by a time limit keeps the rows it finished.
         save_partial = lambda rows, done=list(lines): tables.save("\n".join(done + rows), a.out)  # noqa: E731

@@ -134,3 +134,24 @@ def test_jaco_matches_mujoco():
           f"mean colour error {np.mean(errs):.2f}/255 (per state {np.round(errs, 1)})")
     assert min(ious) >= IOU_MIN["jaco"]
     assert np.mean(errs) <= COLOUR_ERR_MAX["jaco"]
+
+
+def test_hull_blocks_match_one_pass():
+    """The face-block scan of `_hull_t` (bounded memory) gives the entry distances of all faces at once,
+    also when the block size leaves padding faces."""
+    from envs.render import _INF, _hull_t, hull_planes
+
+    rng = np.random.default_rng(0)
+    hulls = [hull_planes(rng.normal(size=(60, 3)) * s) for s in (0.5, 1.0, 2.0)]
+    F = max(len(h) for h in hulls)
+    planes = np.tile(np.asarray([0, 0, 0, -1], np.float32), (3, F, 1))
+    for i, h in enumerate(hulls):
+        planes[i, :len(h)] = h
+    o = jnp.asarray(rng.normal(size=(500, 3, 3)) * 4, jnp.float32)  # ray origins in each hull's frame
+    d = jnp.asarray(rng.normal(size=(500, 3, 3)), jnp.float32)
+    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    one_pass = _hull_t(o, d, jnp.asarray(planes), faces_per_step=F)
+    for k in (1, 7, 23):
+        np.testing.assert_array_equal(_hull_t(o, d, jnp.asarray(planes), faces_per_step=k), one_pass)
+    hit = one_pass < _INF / 2
+    assert 0.05 < float(hit.mean()) < 0.95  # the rays both hit and miss
