@@ -54,8 +54,27 @@ class DDPGConfig:
     # URLB quirk (SPEC §4.6): unsupervised agents always feed the critic detached features, so only their aux
     # losses train the pixel encoder. True: the critic trains it in pre-training (update_encoder's intent).
     unsup_critic_trains_encoder: bool = False
-    # "default", or a jax.default_matmul_precision value: "bfloat16", "tensorfloat32", "float32"
+    # "default", or a jax.default_matmul_precision value: "bfloat16", "tensorfloat32", "float32" (XLA's
+    # DEFAULT, HIGH and HIGHEST precision; "bfloat16" is the same as "default", the backend's fastest)
     matmul_precision: str = "default"
+    # pixels: how the encoder's 3x3 convs run. "lax" (lax.conv, cuDNN on GPU), "patches" (patch extraction and
+    # one matmul; under a vmap over seeds a batched matmul instead of a grouped conv) or "auto" (patches on CPU,
+    # lax elsewhere; agents/encoder.py says why). Same parameters and outputs either way.
+    conv_impl: str = "auto"
+    # pixels: the encoder convs' compute dtype, "float32" or "bfloat16" (inputs and kernel rounded to bfloat16,
+    # float32 sums; an opt-in speed option, not URLB's).
+    conv_dtype: str = "float32"
+
+    def __post_init__(self):
+        precisions = ("default", "bfloat16", "tensorfloat32", "float32")
+        if self.matmul_precision not in precisions:
+            raise ValueError(f"matmul_precision {self.matmul_precision!r}: choose one of {precisions}")
+        from agents.encoder import CONV_DTYPES, CONV_IMPLS
+
+        if self.conv_impl not in CONV_IMPLS:
+            raise ValueError(f"conv_impl {self.conv_impl!r}: choose one of {CONV_IMPLS}")
+        if self.conv_dtype not in CONV_DTYPES:
+            raise ValueError(f"conv_dtype {self.conv_dtype!r}: choose one of {CONV_DTYPES}")
 
     @property
     def num_expl_steps(self) -> int:
@@ -148,7 +167,8 @@ def make_ddpg(
     if pixels:
         from agents import encoder as encoder_lib
 
-        enc_init, enc_apply, enc_step = encoder_lib.make_encoder(tuple(obs_shape), cfg.lr)
+        enc_init, enc_apply, enc_step = encoder_lib.make_encoder(tuple(obs_shape), cfg.lr, cfg.conv_impl,
+                                                                cfg.conv_dtype)
         obs_dim = encoder_lib.repr_dim(obs_shape)
     trunk_dim = cfg.feature_dim if pixels else None
     actor = Actor(action_dim, cfg.hidden_dim, trunk_dim, pixels)
@@ -194,11 +214,14 @@ def make_ddpg(
             encoder=enc_init(k_enc) if pixels else None,
         )
 
+    def encoder_apply(params: Params, obs: Array) -> Array:
+        with precision():  # the pipeline's training path encodes through this, so the setting reaches it
+            return enc_apply(params, obs)
+
     def encode(state: DDPGState, obs: Array) -> Array:
         if not pixels:
             return obs
-        with precision():
-            return enc_apply(state.encoder.params, obs)
+        return encoder_apply(state.encoder.params, obs)
 
     def act(
         state: DDPGState,
@@ -359,6 +382,6 @@ def make_ddpg(
         update_with_obs_grad=update_with_obs_grad,
         encode=encode,
         encoder_step=enc_step if pixels else None,
-        encoder_apply=enc_apply if pixels else None,
+        encoder_apply=encoder_apply if pixels else None,
         pixels=pixels,
     )

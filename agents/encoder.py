@@ -20,6 +20,8 @@ import optax
 from urlb_jax.types import Array, Params, PRNGKey
 
 conv_init = nn.initializers.orthogonal(math.sqrt(2.0))  # utils.weight_init: gain('relu')
+CONV_IMPLS = ("auto", "lax", "patches")
+CONV_DTYPES = ("float32", "bfloat16")
 
 
 def _conv_patches(x: Array, kernel: Array, stride: int) -> Array:
@@ -30,7 +32,8 @@ def _conv_patches(x: Array, kernel: Array, stride: int) -> Array:
     ran 108 ms per step inside the scan. Accelerators keep lax.conv (cuDNN)."""
     patches = jax.lax.conv_general_dilated_patches(
         x, (3, 3), (stride, stride), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))  # features (C, kh, kw)
-    return patches @ jnp.transpose(kernel, (2, 0, 1, 3)).reshape(-1, kernel.shape[-1])
+    return jnp.matmul(patches, jnp.transpose(kernel, (2, 0, 1, 3)).reshape(-1, kernel.shape[-1]),
+                      preferred_element_type=jnp.float32)
 
 
 class Conv3x3(nn.Module):
@@ -39,17 +42,23 @@ class Conv3x3(nn.Module):
     features: int
     stride: int
     impl: str = "auto"  # "lax", "patches", or "auto": patches on CPU, lax elsewhere
+    # "bfloat16": inputs and kernel rounded to bfloat16, products summed in float32 (an opt-in speed option;
+    # URLB's torch convs run in float32, or TF32 on GPUs that have it). Parameters stay float32.
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x: Array) -> Array:
         kernel = self.param("kernel", conv_init, (3, 3, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        if self.dtype == "bfloat16":
+            x, kernel = x.astype(jnp.bfloat16), kernel.astype(jnp.bfloat16)
         impl = self.impl if self.impl != "auto" else ("patches" if jax.default_backend() == "cpu" else "lax")
         if impl == "patches":
             y = _conv_patches(x, kernel, self.stride)
         else:
             y = jax.lax.conv_general_dilated(x, kernel, (self.stride, self.stride), "VALID",
-                                             dimension_numbers=("NHWC", "HWIO", "NHWC"))
+                                             dimension_numbers=("NHWC", "HWIO", "NHWC"),
+                                             preferred_element_type=jnp.float32)
         return y + bias
 
 
@@ -58,6 +67,7 @@ class ConvEncoder(nn.Module):
 
     num_filters: int = 32
     impl: str = "auto"
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, obs: Array) -> Array:
@@ -65,7 +75,7 @@ class ConvEncoder(nn.Module):
         x = obs.reshape((-1, *obs.shape[-3:])).astype(jnp.float32) / 255.0 - 0.5
         x = jnp.transpose(x, (0, 2, 3, 1))  # NCHW -> NHWC
         for i, stride in enumerate((2, 1, 1, 1)):
-            x = nn.relu(Conv3x3(self.num_filters, stride, self.impl, name=f"conv{i}")(x))
+            x = nn.relu(Conv3x3(self.num_filters, stride, self.impl, self.dtype, name=f"conv{i}")(x))
         x = jnp.transpose(x, (0, 3, 1, 2))  # back to C, H, W so the flattening order is torch's
         return x.reshape((*lead, -1))
 
@@ -96,9 +106,15 @@ class EncoderState(NamedTuple):
     opt_state: optax.OptState
 
 
-def make_encoder(obs_shape, lr: float = 1e-4):
-    """(init(key) -> EncoderState, apply(params, obs) -> features, adam step(state, grads) -> state)."""
-    net = ConvEncoder()
+def make_encoder(obs_shape, lr: float = 1e-4, impl: str = "auto", dtype: str = "float32"):
+    """(init(key) -> EncoderState, apply(params, obs) -> features, adam step(state, grads) -> state).
+
+    impl, dtype: the convs' implementation and compute dtype (CONV_IMPLS, CONV_DTYPES; `Conv3x3`)."""
+    if impl not in CONV_IMPLS:
+        raise ValueError(f"conv impl {impl!r}: choose one of {CONV_IMPLS}")
+    if dtype not in CONV_DTYPES:
+        raise ValueError(f"conv dtype {dtype!r}: choose one of {CONV_DTYPES}")
+    net = ConvEncoder(impl=impl, dtype=dtype)
     tx = optax.adam(lr, b1=0.9, b2=0.999, eps=1e-8)
 
     def init(key: PRNGKey) -> EncoderState:

@@ -2,7 +2,8 @@
 
   python scripts/benchmark_pipeline.py --domain walker --seeds 1 10 100 --methods icm
   python scripts/benchmark_pipeline.py --seeds 10 --methods icm disagreement rnd apt proto smm diayn aps
-  python scripts/benchmark_pipeline.py --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 100000
+  python scripts/benchmark_pipeline.py --obs-type pixels --methods none --seeds 1 4 --num-envs 8 --batch-size 256 \
+      --replay-capacity 20000 --conv-impl lax patches
 
 Every configuration's init and pre-training chunk (E*L frames, one episode per env) are compiled ahead of time
 first, `--compile-workers` at a time; then each configuration runs alone: init, the first chunk (no updates,
@@ -32,7 +33,8 @@ from urlb_jax.config import PipelineConfig  # noqa: E402
 from urlb_jax.pipeline import Pipeline, seed_keys  # noqa: E402
 
 
-def _config(domain, method, num_seeds, num_envs, hidden, batch, precision, physics, obs_type, replay_capacity):
+def _config(domain, method, num_seeds, num_envs, hidden, batch, precision, physics, obs_type, replay_capacity,
+            conv_impl="auto"):
     episode = {"walker": 1000, "quadruped": 1000, "jaco": 250}[domain]  # frames
     chunk = num_envs * episode
     ar = 2 if obs_type == "pixels" else 1  # URLB pixels: action repeat 2
@@ -41,7 +43,8 @@ def _config(domain, method, num_seeds, num_envs, hidden, batch, precision, physi
         obs_type=obs_type, action_repeat=ar, replay_capacity=replay_capacity,
         pretrain_frames=2_000_000 // chunk * chunk, pretrain_chunk_frames=chunk,
         snapshots=(2_000_000 // chunk * chunk,), finetune_frames=chunk, eval_every_frames=chunk,
-        ddpg=DDPGConfig(hidden_dim=hidden, batch_size=batch, matmul_precision=precision, action_repeat=ar),
+        ddpg=DDPGConfig(hidden_dim=hidden, batch_size=batch, matmul_precision=precision, action_repeat=ar,
+                        conv_impl=conv_impl),
     )
 
 
@@ -75,7 +78,8 @@ def measure(built, timed_chunks):
     jax.block_until_ready(m)
     dt = (time.perf_counter() - t) / timed_chunks
     fps = chunk * cfg.num_seeds / dt
-    return dict(domain=cfg.domain, method=cfg.method, seeds=cfg.num_seeds, envs=cfg.num_envs,
+    return dict(domain=cfg.domain, method=cfg.method, conv=cfg.ddpg.conv_impl, seeds=cfg.num_seeds,
+                envs=cfg.num_envs,
                 compile_s=compile_s, init_s=t_init, first_chunk_s=t_first, chunk_s=dt, fps=fps,
                 fps_per_seed=fps / cfg.num_seeds, updates=float(jnp.mean(m["num_updates"])),
                 wall_2m_h=2_000_000 / (fps / cfg.num_seeds) / 3600)
@@ -96,13 +100,16 @@ def main():
                    help="pixels: action repeat 2; pass --batch-size 256 for the paper's pixel batch")
     p.add_argument("--replay-capacity", type=int, default=1_000_000,
                    help="transitions per seed (pixels: ~21 KB each, so lower it for many seeds)")
+    p.add_argument("--conv-impl", nargs="+", default=["auto"], choices=["auto", "lax", "patches"],
+                   help="pixels: the encoder convs' implementation(s) to time (DDPGConfig.conv_impl)")
     p.add_argument("--compile-workers", type=int, default=1,
                    help="compile this many configurations at once (threads; XLA compiles outside the GIL) "
                         "before timing any; each one's compile seconds then include the contention")
     p.add_argument("--out", default=None)
     a = p.parse_args()
     cfgs = [_config(a.domain, method, s, a.num_envs, a.hidden_dim, a.batch_size, a.precision, a.physics,
-                    a.obs_type, a.replay_capacity) for method in a.methods for s in a.seeds]
+                    a.obs_type, a.replay_capacity, conv) for method in a.methods for s in a.seeds
+            for conv in a.conv_impl]
     t = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(max(1, a.compile_workers)) as pool:
         built = list(pool.map(build, cfgs))
@@ -118,18 +125,16 @@ def main():
 
 
 def _table(rows, a) -> str:
-    lines = [f"device: {jax.devices()[0].device_kind}; {a.obs_type}; physics {a.physics}; E={a.num_envs}; "
-             f"hidden {a.hidden_dim}; batch {a.batch_size}; precision {a.precision}; "
-             f"{a.compile_workers} compiling at a time",
-             "", "| domain | method | seeds | compile s (init + chunk) | init s | first chunk s (no updates) | "
-             "steady chunk s | frames/s (all seeds) | frames/s per seed | updates/chunk | "
-             "2M frames wall h (extrapolated) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['domain']} | {r['method']} | {r['seeds']} | {r['compile_s']:.1f} | {r['init_s']:.1f} | "
-                     f"{r['first_chunk_s']:.1f} | {r['chunk_s']:.2f} | {r['fps']:.0f} | "
-                     f"{r['fps_per_seed']:.0f} | {r['updates']:.0f} | {r['wall_2m_h']:.2f} |")
-    return "\n".join(lines)
+    header = ["domain", "method", "conv", "seeds", "compile s (init + chunk)", "init s", "first chunk s (no updates)",
+              "steady chunk s", "frames/s (all seeds)", "frames/s per seed", "updates/chunk",
+              "2M frames wall h (extrapolated)"]
+    cells = [[r["domain"], r["method"], r["conv"], str(r["seeds"]), f"{r['compile_s']:.1f}", f"{r['init_s']:.1f}",
+              f"{r['first_chunk_s']:.1f}", f"{r['chunk_s']:.2f}", f"{r['fps']:.0f}", f"{r['fps_per_seed']:.0f}",
+              f"{r['updates']:.0f}", f"{r['wall_2m_h']:.2f}"] for r in rows]
+    preamble = (f"device: {jax.devices()[0].device_kind}; {a.obs_type}; physics {a.physics}; E={a.num_envs}; "
+                f"hidden {a.hidden_dim}; batch {a.batch_size}; precision {a.precision}; "
+                f"{a.compile_workers} compiling at a time")
+    return tables.markdown(header, cells, preamble)
 
 
 if __name__ == "__main__":

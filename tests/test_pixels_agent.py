@@ -43,6 +43,19 @@ def test_encoder_conv_implementations_agree():
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
 
 
+@pytest.mark.parametrize("impl", ["lax", "patches"])
+def test_bfloat16_convs_stay_close_to_float32(impl):
+    """conv_dtype bfloat16 (opt-in speed option): same parameters, float32 features within bfloat16 rounding."""
+    obs = jax.random.randint(jax.random.PRNGKey(5), (2, *OBS_SHAPE), 0, 256).astype(jnp.uint8)
+    f32 = encoder_lib.ConvEncoder(impl=impl)
+    bf16 = encoder_lib.ConvEncoder(impl=impl, dtype="bfloat16")
+    params = f32.init(jax.random.PRNGKey(6), obs)
+    a, b = f32.apply(params, obs), bf16.apply(params, obs)
+    assert b.dtype == jnp.float32 and a.shape == b.shape
+    rel = float(jnp.linalg.norm(a - b) / jnp.linalg.norm(a))
+    assert 0 < rel < 2e-2, rel  # bfloat16 has an 8-bit mantissa: ~0.4% per rounding, 4 layers
+
+
 def test_encoder_flattens_in_torch_chw_order():
     """Feature i*35*35 + y*35 + x is channel i at (y, x): torch's flatten of [B, C, H, W]."""
     net = encoder_lib.ConvEncoder()
@@ -292,3 +305,12 @@ def test_paper_pixels_preset_is_a_valid_config_for_every_domain(domain):
     assert pipe.env.observation_shape == OBS_SHAPE and pipe.cfg.action_repeat == 2
     assert pipe.cfg.ddpg.batch_size == 256 and pipe.env.camera == {"walker": 0, "quadruped": 2,
                                                                      "jaco": "front_close"}[domain]
+
+
+def test_bad_conv_impl_or_precision_names_the_choices():
+    with pytest.raises(ValueError, match="'auto', 'lax', 'patches'"):
+        DDPGConfig(conv_impl="cudnn")
+    with pytest.raises(ValueError, match="'float32', 'bfloat16'"):
+        DDPGConfig(conv_dtype="float16")
+    with pytest.raises(ValueError, match="'default', 'bfloat16', 'tensorfloat32', 'float32'"):
+        DDPGConfig(matmul_precision="highest")

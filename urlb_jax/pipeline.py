@@ -126,12 +126,22 @@ class Pipeline:
 
     def _encode_batch(self, agent, batch, key):
         """Pixels: augment obs and next_obs independently (RandomShiftsAug) and encode both with the current
-        encoder. Returns (feature batch, vjp from (d obs features, d next features) to encoder grads)."""
+        encoder. Returns (feature batch, vjp from (d obs features, d next features) to encoder grads; None for
+        d next features skips the next_obs backward pass, which the critic's loss never needs)."""
         aug = self._augment(batch, key)
-        apply = self.ddpg.encoder_apply
-        (feat, next_feat), vjp = jax.vjp(lambda p: (apply(p, aug.obs), apply(p, aug.next_obs)),
-                                         agent.encoder.params)
-        return batch._replace(obs=feat, next_obs=next_feat), lambda g: vjp(g)[0]
+        params, apply = agent.encoder.params, self.ddpg.encoder_apply
+        # Two vjps, not one over the pair: a zero cotangent would still run the next_obs convs' backward.
+        feat, vjp_obs = jax.vjp(lambda p: apply(p, aug.obs), params)
+        next_feat, vjp_next = jax.vjp(lambda p: apply(p, aug.next_obs), params)
+
+        def encoder_vjp(g):
+            g_obs, g_next = g
+            grads = vjp_obs(g_obs)[0]
+            if g_next is None:
+                return grads
+            return jax.tree.map(jnp.add, grads, vjp_next(g_next)[0])
+
+        return batch._replace(obs=feat, next_obs=next_feat), encoder_vjp
 
     def _pixel_update_first(self, agent, mstate, raw, k_aug, k_method, k_reward):
         """URLB rnd.py / proto.py order: the method's update and reward on the uint8 batch first (its own
@@ -188,7 +198,7 @@ class Pipeline:
             if critic_trains_encoder:
                 agent, m_ddpg, g_obs = ddpg.update_with_obs_grad(agent, batch, k_ddpg)
                 # next_obs is encoded under no_grad in URLB: only the obs features carry the gradient.
-                grads = encoder_vjp((g_obs, jnp.zeros_like(batch.next_obs)))
+                grads = encoder_vjp((g_obs, None))
                 agent = agent.replace(encoder=ddpg.encoder_step(agent.encoder, grads))
             else:
                 agent, m_ddpg = ddpg.update(agent, jax.tree.map(jax.lax.stop_gradient, batch), k_ddpg)

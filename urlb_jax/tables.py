@@ -17,3 +17,11 @@ def emit(text: str, out: str | None = None) -> None:
     """Prints a table and saves it to `out` (see `save`)."""
     print(text)
     save(text, out)
+
+
+def markdown(header: list[str], rows: list[list[str]], preamble: str | None = None) -> str:
+    """A markdown table (cells already formatted), after an optional preamble line and a blank line."""
+    lines = [preamble, ""] if preamble is not None else []
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)

@@ -74,7 +74,11 @@ for s in "$@"; do
     pipe_methods_a) stage pipe_methods_a 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt --seeds 10 --compile-workers 5 ;;
     pipe_methods_b) stage pipe_methods_b 560 python scripts/benchmark_pipeline.py --domain walker --methods proto smm diayn aps --seeds 10 --compile-workers 4 ;;
     pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --compile-workers 2 ;;
-    pipe_pixels) stage pipe_pixels 400 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --batch-size 256 --replay-capacity 20000 ;;
+    # Pixels are update-bound (2026-12-16, H100: 89.5 ms per 10-seed DrQ-v2 step, so ~360 s per E=16 chunk).
+    # E=8 (the paper-pixels preset) halves the chunk: 8,000 frames and 2,000 updates per seed.
+    pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
+    # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
+    pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
     scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;
