@@ -66,6 +66,11 @@ def measure(built, timed_chunks):
     t = time.perf_counter()
     ls = jax.block_until_ready(init(keys))
     t_init = time.perf_counter() - t
+    # Memory, printed before the chunks run so that a run that runs out of it still says how much it held.
+    state_gb = sum(getattr(x, "nbytes", 0) for x in jax.tree.leaves(ls)) / 1e9
+    temp_gb = tables.xla_temp_mb(chunk_fn) / 1e3
+    print(f"  {cfg.method} seeds={cfg.num_seeds}: learner state {state_gb:.2f} GB (replay included), "
+          f"chunk XLA temp {temp_gb:.2f} GB", flush=True)
     t = time.perf_counter()
     ls, m = chunk_fn(ls, jnp.int32(0))
     jax.block_until_ready(m)
@@ -79,8 +84,8 @@ def measure(built, timed_chunks):
     dt = (time.perf_counter() - t) / timed_chunks
     fps = chunk * cfg.num_seeds / dt
     return dict(domain=cfg.domain, method=cfg.method, conv=cfg.ddpg.conv_impl, seeds=cfg.num_seeds,
-                envs=cfg.num_envs,
-                compile_s=compile_s, init_s=t_init, first_chunk_s=t_first, chunk_s=dt, fps=fps,
+                envs=cfg.num_envs, compile_s=compile_s, temp_gb=temp_gb, state_gb=state_gb, init_s=t_init,
+                first_chunk_s=t_first, chunk_s=dt, fps=fps,
                 fps_per_seed=fps / cfg.num_seeds, updates=float(jnp.mean(m["num_updates"])),
                 wall_2m_h=2_000_000 / (fps / cfg.num_seeds) / 3600)
 
@@ -127,10 +132,11 @@ def main():
 def _table(rows, a) -> str:
     header = ["domain", "method", "conv", "seeds", "compile s (init + chunk)", "init s", "first chunk s (no updates)",
               "steady chunk s", "frames/s (all seeds)", "frames/s per seed", "updates/chunk",
-              "2M frames wall h (extrapolated)"]
+              "2M frames wall h (extrapolated)", "learner state GB", "chunk XLA temp GB"]
     cells = [[r["domain"], r["method"], r["conv"], str(r["seeds"]), f"{r['compile_s']:.1f}", f"{r['init_s']:.1f}",
               f"{r['first_chunk_s']:.1f}", f"{r['chunk_s']:.2f}", f"{r['fps']:.0f}", f"{r['fps_per_seed']:.0f}",
-              f"{r['updates']:.0f}", f"{r['wall_2m_h']:.2f}"] for r in rows]
+              f"{r['updates']:.0f}", f"{r['wall_2m_h']:.2f}", f"{r['state_gb']:.2f}", f"{r['temp_gb']:.2f}"]
+             for r in rows]
     preamble = (f"device: {jax.devices()[0].device_kind}; {a.obs_type}; physics {a.physics}; E={a.num_envs}; "
                 f"hidden {a.hidden_dim}; batch {a.batch_size}; precision {a.precision}; "
                 f"{a.compile_workers} compiling at a time")

@@ -43,12 +43,6 @@ def posed_data(env, key, batch: int):
     return jax.jit(jax.vmap(one))(jax.random.split(key, batch))  # one compile, not op by op
 
 
-def _temp_mb(compiled) -> float:
-    """XLA's temporary buffer size of a compiled call in MB (NaN where the backend does not report it)."""
-    stats = compiled.memory_analysis()
-    return stats.temp_size_in_bytes / 1e6 if stats is not None else float("nan")
-
-
 def bench(domain: str, batches, repeats: int, on_row=None, **options):
     env = registry.make(registry.PRIMAL_TASKS[domain])
     render = make_renderer(env.mj_model, CAMERAS[domain], 84, 84, **options)
@@ -60,7 +54,7 @@ def bench(domain: str, batches, repeats: int, on_row=None, **options):
         compiled = fn.lower(data).compile()
         compiled(data).block_until_ready()
         compile_s = time.perf_counter() - t0
-        temp_mb = _temp_mb(compiled)
+        temp_mb = tables.xla_temp_mb(compiled)
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()

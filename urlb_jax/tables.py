@@ -1,4 +1,4 @@
-"""Markdown tables that the benchmark scripts print and optionally save."""
+"""Markdown tables that the benchmark scripts print and optionally save, and what they measure of XLA."""
 from __future__ import annotations
 
 import os
@@ -25,3 +25,11 @@ def markdown(header: list[str], rows: list[list[str]], preamble: str | None = No
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def xla_temp_mb(compiled) -> float:
+    """XLA's temporary buffer size of a compiled call in MB (NaN where the backend does not report it).
+
+    Buffers that a donated argument aliases do not count; a copy of one would (e.g. a replay copied per chunk)."""
+    stats = compiled.memory_analysis()
+    return stats.temp_size_in_bytes / 1e6 if stats is not None else float("nan")
