@@ -69,12 +69,9 @@ class DDPGConfig:
         precisions = ("default", "bfloat16", "tensorfloat32", "float32")
         if self.matmul_precision not in precisions:
             raise ValueError(f"matmul_precision {self.matmul_precision!r}: choose one of {precisions}")
-        from agents.encoder import CONV_DTYPES, CONV_IMPLS
+        from agents.encoder import check_conv_options
 
-        if self.conv_impl not in CONV_IMPLS:
-            raise ValueError(f"conv_impl {self.conv_impl!r}: choose one of {CONV_IMPLS}")
-        if self.conv_dtype not in CONV_DTYPES:
-            raise ValueError(f"conv_dtype {self.conv_dtype!r}: choose one of {CONV_DTYPES}")
+        check_conv_options(self.conv_impl, self.conv_dtype)
 
     @property
     def num_expl_steps(self) -> int:

@@ -24,6 +24,14 @@ CONV_IMPLS = ("auto", "lax", "patches")
 CONV_DTYPES = ("float32", "bfloat16")
 
 
+def check_conv_options(impl: str, dtype: str) -> None:
+    """A clear error for an unknown conv implementation or dtype (DDPGConfig.conv_impl / conv_dtype)."""
+    if impl not in CONV_IMPLS:
+        raise ValueError(f"conv_impl {impl!r}: choose one of {CONV_IMPLS}")
+    if dtype not in CONV_DTYPES:
+        raise ValueError(f"conv_dtype {dtype!r}: choose one of {CONV_DTYPES}")
+
+
 def _conv_patches(x: Array, kernel: Array, stride: int) -> Array:
     """A VALID 3x3 conv as patch extraction + one matmul (x [B, H, W, C], kernel [3, 3, C, O], NHWC).
 
@@ -110,10 +118,7 @@ def make_encoder(obs_shape, lr: float = 1e-4, impl: str = "auto", dtype: str = "
     """(init(key) -> EncoderState, apply(params, obs) -> features, adam step(state, grads) -> state).
 
     impl, dtype: the convs' implementation and compute dtype (CONV_IMPLS, CONV_DTYPES; `Conv3x3`)."""
-    if impl not in CONV_IMPLS:
-        raise ValueError(f"conv impl {impl!r}: choose one of {CONV_IMPLS}")
-    if dtype not in CONV_DTYPES:
-        raise ValueError(f"conv dtype {dtype!r}: choose one of {CONV_DTYPES}")
+    check_conv_options(impl, dtype)
     net = ConvEncoder(impl=impl, dtype=dtype)
     tx = optax.adam(lr, b1=0.9, b2=0.999, eps=1e-8)
 
