@@ -122,8 +122,9 @@ def _time_rollout(compiled, state, steps, repeats):
 
 def _speed_table(rows, compile_workers):
     lines = [f"<!-- compile s: reset + rollout, {compile_workers} compiling at a time -->",
-             "| domain | settings | batch | compile s | ms/step | env-steps/s |", "|---|---|---|---|---|---|"]
-    return lines + [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} |" for d, s, b, c, m, n in rows]
+             "| domain | settings | batch | compile s | ms/step | env-steps/s | XLA temp MB |",
+             "|---|---|---|---|---|---|---|"]
+    return lines + [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} | {t:,.0f} |" for d, s, b, c, m, n, t in rows]
 
 
 def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, compile_workers=1, on_rows=None):
@@ -142,9 +143,11 @@ def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, 
             print(f"{domain} {settings}: compiled {len(jobs)} rollouts in {time.perf_counter() - t_group:.1f}s "
                   f"wall ({compile_workers} at a time)", flush=True)
             for batch, (compiled, state, compile_s) in zip(batch_sizes, built):
+                temp_mb = tables.xla_temp_mb(compiled)  # per-env memory: does a large batch outgrow the device?
                 ms = _time_rollout(compiled, state, steps, repeats)
-                rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3)))
-                print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step", flush=True)
+                rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3), temp_mb))
+                print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step, "
+                      f"XLA temp {temp_mb:,.0f} MB", flush=True)
                 if on_rows:
                     on_rows(_speed_table(rows, compile_workers))
     return _speed_table(rows, compile_workers)
