@@ -45,13 +45,15 @@ def filled_replay(pipe: Pipeline, key, episodes: int):
     buf = replay.init(slots, pipe.L, pipe.env.observation_shape, pipe.env.action_size, pipe.skill_dim, E,
                       obs_dtype=jnp.uint8, frame_stack=pipe.env.frame_stack)
     k_obs, k_rew, k_act, k_skill = jax.random.split(key, 4)
-    n_skill = buf.skill.size // max(pipe.skill_dim, 1) if pipe.skill_dim else 0
-    skill = jax.vmap(pipe.method.sample_skill)(jax.random.split(k_skill, n_skill))
+    skill = buf.skill  # [slots, T, skill_dim]; empty for methods without skills
+    if pipe.skill_dim:
+        flat = jax.vmap(pipe.method.sample_skill)(jax.random.split(k_skill, skill.size // pipe.skill_dim))
+        skill = flat.reshape(skill.shape).astype(skill.dtype)
     return buf.replace(
         obs=jax.random.randint(k_obs, buf.obs.shape, 0, 256).astype(jnp.uint8),
         action=jax.random.uniform(k_act, buf.action.shape, minval=-1, maxval=1),
         reward=jax.random.uniform(k_rew, buf.reward.shape),
-        skill=skill.reshape(buf.skill.shape).astype(buf.skill.dtype),
+        skill=skill,
         num_valid=jnp.int32(slots - E), cursor=jnp.int32(0))
 
 
