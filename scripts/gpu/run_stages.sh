@@ -8,41 +8,39 @@ export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 # Compiled executables persist in runs/ (git-ignored, kept between calls while the machine stays warm): a stage
 # cut by its limit and sent again skips the compiles that finished (jaco's take ~430 s each on the H200).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
+# A device call may run 600 s at most: each stage's limit is cut to what is left of CALL_BUDGET_S, so that
+# several stages can share one call (the last one gets the remainder; benchmark tables are saved row by row).
+# (timeout's own kill-after and the wheel install come on top; a stage with nothing left gets 1 s.)
+CALL_BUDGET_S=${CALL_BUDGET_S:-555}
+budget() { local left=$((CALL_BUDGET_S - SECONDS)); [ "$left" -lt 1 ] && left=1; [ "$1" -lt "$left" ] && echo "$1" || echo "$left"; }
 stage() {  # name, seconds, command...
-  local name=$1 limit=$2; shift 2
+  local name=$1 limit=$(budget "$2"); shift 2
   echo "=== $name (limit ${limit}s): $*" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   timeout --signal=INT --kill-after=10 "$limit" "$@" --out "$OUT/$name.md" 2>&1 | tee "$OUT/$name.log"
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
-scratch() {  # domain, seconds[, tasks...]: DDPG from scratch, 100k frames, 10 seeds x the tasks (all vmapped)
-  local domain=$1 limit=$2; shift 2
-  local name=scores_$domain${1:+_$(IFS=_; echo "$*")}
+finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDPG from scratch, 100k frames,
+  # 10 seeds x the tasks (all vmapped; no tasks = the domain's four). The run lives in runs/ (git-ignored, kept
+  # between calls while the machine stays warm) and checkpoints every chunk (10k frames), so a run cut by the
+  # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT.
+  local name=$1 domain=$2 envs=$3 limit=$(budget "$4"); shift 4
   local tasks=(); [ $# -gt 0 ] && tasks=(--finetune-tasks "$@")
-  echo "=== $name (limit ${limit}s)" | tee -a "$OUT/summary.txt"
-  local t0=$SECONDS
-  timeout --signal=INT --kill-after=10 "$limit" python scripts/finetune.py --domain "$domain" --method none \
-    --snapshot 0 --num-seeds 10 --replay-capacity 100000 "${tasks[@]}" --out "$OUT/runs_$name" 2>&1 \
-    | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
-  echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
-}
-e1() {  # domain, seconds, tasks...: as scratch() but URLB's one env per seed (E=1), resumable across calls.
-  # E=1 is latency-bound (quadruped ~4 ms, walker ~8.5 ms per control step): 100k frames take longer than
-  # one call, so the run lives in runs/ (git-ignored, kept between calls while the machine stays warm),
-  # checkpoints every chunk, and sending the same stage again resumes it. Its CSVs are copied to $OUT.
-  local domain=$1 limit=$2; shift 2
-  local name=e1_$domain${1:+_$(IFS=_; echo "$*")}
   echo "=== $name (limit ${limit}s; resumes if runs/$name has a checkpoint)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   timeout --signal=INT --kill-after=30 "$limit" python scripts/finetune.py --domain "$domain" --method none \
-    --snapshot 0 --num-seeds 10 --num-envs 1 --checkpoint-every-chunks 1 --replay-capacity 100000 \
-    --finetune-tasks "$@" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+    --snapshot 0 --num-seeds 10 --num-envs "$envs" --checkpoint-every-chunks 1 --replay-capacity 100000 \
+    "${tasks[@]}" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   (cd runs && find "$name" -name "*.csv" -exec cp --parents {} "$OUT/" \;)
 }
+# E=16 (our default) is scores_*; URLB's one env per seed (E=1) is e1_*. E=1 is latency-bound (quadruped ~4 ms,
+# walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again to resume.
+scratch() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "scores_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
+e1() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "e1_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 1 "$limit" "$@"; }
 pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fine-tuning its 500k snapshot on the
   # domain's 4 tasks; resumable across calls on the warm machine like e1() (runs/ is kept while it stays warm).
-  local domain=$1 method=$2 limit=$3 name=pre_$1_$2
+  local domain=$1 method=$2 limit=$(budget "$3") name=pre_$1_$2
   echo "=== $name (limit ${limit}s; resumes if runs/$name has checkpoints)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   # A 500k capacity holds all 500k frames, so sampling is URLB's 1M buffer's (fine-tuning starts a new replay).
@@ -73,7 +71,7 @@ for s in "$@"; do
     # updates); with init and the first chunk, ~50 s per method after the compiles, so the methods take two calls.
     pipe_methods_a) stage pipe_methods_a 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt --seeds 10 --compile-workers 5 ;;
     pipe_methods_b) stage pipe_methods_b 560 python scripts/benchmark_pipeline.py --domain walker --methods proto smm diayn aps --seeds 10 --compile-workers 4 ;;
-    pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --compile-workers 2 ;;
+    pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --timed-chunks 1 --compile-workers 2 ;;
     # Pixels are update-bound (2026-12-16, H100: 89.5 ms per 10-seed DrQ-v2 step, so ~360 s per E=16 chunk).
     # E=8 (the paper-pixels preset) halves the chunk: 8,000 frames and 2,000 updates per seed.
     pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
@@ -81,7 +79,7 @@ for s in "$@"; do
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
-    scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;
+    scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;  # resumable
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
     e1_*) IFS=_ read -r _ domain rest <<< "$s"; e1 "$domain" 570 ${rest//_/ } ;;
