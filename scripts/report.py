@@ -362,7 +362,7 @@ def plot_curves(curves, out: Path, obs_type: str) -> list[Path]:
             len(budgets),
             squeeze=False,
             sharex=True,
-            figsize=(3.2 * len(budgets), 2.4 * len(tasks)),
+            figsize=(max(3.2 * len(budgets), 5.0), 2.4 * len(tasks)),  # wide enough for the title
         )
         for i, (_, task) in enumerate(tasks):
             for j, pf in enumerate(budgets):

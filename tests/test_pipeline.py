@@ -210,3 +210,18 @@ def test_video_of_a_saved_snapshot(smoke, tmp_path):
         assert im.n_frames == 7 and im.size == (32, 32)
     with pytest.raises(ValueError, match="out of range"):
         video.main([str(run_dir), "--snapshot", "4000", "--seed-index", "5"])
+
+
+def test_updates_wait_for_sampleable_data():
+    """URLB's rule waits for the first finished episodes (vector step L); sample_running_episodes lets the
+    updates start as soon as n steps of the running episodes are written."""
+    from urlb_jax import replay
+
+    cfg = config.smoke()
+    urlb, fresh = Pipeline(cfg), Pipeline(dataclasses.replace(cfg, sample_running_episodes=True))
+    n, L = cfg.ddpg.nstep, urlb.L
+    buf = replay.init(2 * cfg.num_envs, L, 3, 2, 0, cfg.num_envs)
+    early = buf.replace(written=jnp.int32(n))
+    assert not bool(urlb._has_data(early, jnp.int32(n))) and bool(urlb._has_data(early, jnp.int32(L)))
+    assert bool(fresh._has_data(early, jnp.int32(n)))
+    assert not bool(fresh._has_data(buf.replace(written=jnp.int32(n - 1)), jnp.int32(n - 1)))

@@ -176,3 +176,41 @@ def test_init_validates():
 def test_memory_bytes():
     assert 120e6 < replay.memory_bytes(10**6, 1000, 24, 6) < 135e6  # walker
     assert replay.slots_for(10**6, 1000, 4) == 1004
+
+
+def test_running_episodes_sampled_only_where_their_n_steps_are_written():
+    """include_running (not URLB): uniform over finished transitions and the in-progress slots' complete
+    n-step windows; those windows read only entries already written (same data as once finished)."""
+    partial = 5  # 5 of L=7 steps written: windows idx 1..3 (idx + N - 1 <= 5)
+    buf, _ = _fill(4, np.random.default_rng(1), partial_steps=partial)  # wrapped ring, as above
+    done, _ = _fill(5, np.random.default_rng(1))  # the same data, the 5th round ended
+    c, nv = int(buf.cursor), int(buf.num_valid)
+    assert int(buf.written) == partial
+    finished = {(c - 1 - k) % S: L - N + 1 for k in range(nv)}
+    running = {(c + e) % S: partial - N + 1 for e in range(E)}
+    allowed = {(s, i) for d in (finished, running) for s, m in d.items() for i in range(1, m + 1)}
+    n = 60_000
+    sample = jax.jit(replay.sample_indices, static_argnums=(2, 3, 4))
+    slot, idx = (np.asarray(x) for x in sample(buf, jax.random.key(3), n, N, True))
+    pairs = collections.Counter(zip(slot.tolist(), idx.tolist()))
+    assert set(pairs) == allowed  # every complete window, nothing else
+    p = 1 / len(allowed)
+    freq = np.array([pairs[a] for a in sorted(allowed)]) / n
+    np.testing.assert_allclose(freq, p, atol=5 * np.sqrt(p / n))
+    run_slot = np.array([s for s in running for _ in range(partial - N + 1)])
+    run_idx = np.array([i for _ in running for i in range(1, partial - N + 2)])
+    got = replay.gather(buf, jnp.asarray(run_slot), jnp.asarray(run_idx), N, GAMMA)
+    want = replay.gather(done, jnp.asarray(run_slot), jnp.asarray(run_idx), N, GAMMA)
+    jax.tree.map(np.testing.assert_array_equal, got, want)
+
+
+def test_running_episodes_before_the_first_finished_one():
+    buf, _ = _fill(0, np.random.default_rng(4), partial_steps=N - 1)
+    assert not bool(replay.sampleable(buf, N, include_running=True))
+    buf, _ = _fill(0, np.random.default_rng(4), partial_steps=N)
+    assert bool(replay.sampleable(buf, N, include_running=True))
+    assert not bool(replay.sampleable(buf, N))  # URLB's rule: finished episodes only
+    slot, idx = replay.sample_indices(buf, jax.random.key(0), 500, N, include_running=True)
+    assert set(np.asarray(slot).tolist()) == set(range(E)) and set(np.asarray(idx).tolist()) == {1}
+    # a new episode starts with nothing written
+    assert int(replay.begin_episodes(buf, jnp.zeros((E, OBS)), jnp.zeros((E, K))).written) == 0

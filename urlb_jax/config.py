@@ -38,6 +38,9 @@ class PipelineConfig:
     eval_every_frames: int = 10_000
     num_eval_episodes: int = 10
     replay_capacity: int = 1_000_000  # transitions per seed (and per fine-tune run)
+    # Not URLB (which samples finished episodes only): also sample the running episodes' complete n-step
+    # windows, so that with E > 1 lockstep envs the newest data is not a whole episode old (urlb_jax.replay).
+    sample_running_episodes: bool = False
     checkpoint_every_chunks: int = 0  # full learner-state checkpoint (replay included) every k chunks; 0 = off
     pretrain_chunk_frames: int = 100_000  # frames per compiled chunk between host callbacks
     ddpg: DDPGConfig = DDPGConfig()

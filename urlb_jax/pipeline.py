@@ -165,7 +165,7 @@ class Pipeline:
             agent, mstate, buffer = carry
             k_sample, k_method, k_reward, k_ddpg, k_aug = jax.random.split(key, 5)
             batch = replay.sample(buffer, k_sample, cfg.ddpg.batch_size, cfg.ddpg.nstep,
-                                  cfg.ddpg.discount)
+                                  cfg.ddpg.discount, include_running=cfg.sample_running_episodes)
             metrics = {}
             update_first = self.pixels and reward_free and method.pixel_update is not None
             if update_first:
@@ -251,8 +251,9 @@ class Pipeline:
                 (buffer, env_state, skill, ep_ret, ls.last_return))
 
             # Updates: URLB updates when step >= num_seed_frames // AR and step % 2 == 0. With E envs
-            # that is E/2 updates per vector step; we also wait for the first finished episodes.
-            due = (g * E >= self.seed_steps) & (g >= L)
+            # that is E/2 updates per vector step; we also wait until the replay has something to sample
+            # (the first finished episodes, or with sample_running_episodes the first n steps).
+            due = (g * E >= self.seed_steps) & self._has_data(buffer, g)
             if E == 1:
                 due = due & (g % upd_every == 0)
             carry = (ls.agent, ls.method, buffer)
@@ -272,6 +273,13 @@ class Pipeline:
 
         return vstep
 
+    def _has_data(self, buffer, g):
+        """Whether the replay has sampleable steps at global vector step g: the first episodes have
+        finished (g >= L), or with sample_running_episodes the first n steps are written."""
+        if self.cfg.sample_running_episodes:
+            return replay.sampleable(buffer, self.cfg.ddpg.nstep, include_running=True)
+        return g >= self.L
+
     def _maybe_regress(self, ls, skill, g, key):
         """APS fine-tuning (url_benchmark finetune.py + aps.py:regress_meta): after num_init_steps, every
         update_task_every_step steps, regress the task from >= lstsq_batch_size replay samples of the
@@ -280,13 +288,15 @@ class Pipeline:
         every = max(m.skill_every // self.cfg.action_repeat, 1)
         init_steps = getattr(m, "regress_after_steps", 4096) // self.cfg.action_repeat
         n_batches = -(-getattr(m, "regress_samples", 4096) // self.cfg.ddpg.batch_size)
-        due = (g * self.E > init_steps) & (g % every == 0) & (g >= self.L)
+        due = (g * self.E > init_steps) & (g % every == 0) & self._has_data(ls.buffer, g)
 
         def regress(args):
             ls, skill = args
             keys = jax.random.split(key, n_batches + 1)
             batches = [replay.sample(ls.buffer, k, self.cfg.ddpg.batch_size, self.cfg.ddpg.nstep,
-                                     self.cfg.ddpg.discount) for k in keys[:-1]]
+                                     self.cfg.ddpg.discount,
+                                     include_running=self.cfg.sample_running_episodes)
+                       for k in keys[:-1]]
             if self.pixels:  # aps.py regress_meta: obs = aug_and_encode(obs)
                 aug_keys = jax.random.split(keys[-1], n_batches + 1)
                 batches = [self._encode_batch(ls.agent, b, k)[0] for b, k in zip(batches, aug_keys)]

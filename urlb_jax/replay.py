@@ -4,7 +4,8 @@ One slot holds one episode of one env, laid out like URLB's episode file: L+1 en
 the reset step (reset obs, action 0, reward 0, discount 1, reset meta), entry j >= 1 the step
 taken by action j together with the meta that chose it. The E envs of a seed write in lockstep
 into the E consecutive slots starting at `cursor`; those in-progress slots are never sampled
-(URLB samples finished episodes only). Finished episodes are evicted FIFO.
+(URLB samples finished episodes only) unless `include_running` asks for their written steps (below).
+Finished episodes are evicted FIFO.
 
 Sampling (replay_buffer.py:_sample): an episode uniformly among the finished slots (not
 length-weighted; all episodes have length L here anyway), idx ~ U{1, ..., L-n+1}, then
@@ -14,6 +15,12 @@ length-weighted; all episodes have length L here anyway), idx ~ U{1, ..., L-n+1}
 URLB's 4 loader workers (each with a quarter of the capacity) and their fetch lag are not
 reproduced: we sample uniformly from the most recent finished episodes, which has the same
 statistics (SPEC §6.4).
+
+`include_running=True` (PipelineConfig.sample_running_episodes; not URLB): also sample the in-progress
+episodes' transitions whose n steps are all written (idx + n - 1 <= `written`), uniformly over all
+sampleable transitions. Why: with E envs in lockstep an episode takes L vector steps = L*E/2 updates to
+finish, so under URLB's rule the newest sampleable data is that old (8,000 updates at E = 16, against
+500 at URLB's E = 1), and learning advances in steps of E*L frames (docs/RESULTS.md, walker).
 
 Memory per seed for 1M sampleable float32-state transitions, `memory_bytes(...)` with E = 1 and
 no skill (L = 1000 and S = 1000 + E slots; jaco L = 250 and S = 4000 + E):
@@ -50,6 +57,7 @@ class ReplayState:
     skill: Array  # [S, L+1, skill_dim]; entry j >= 1: the meta that chose action j; 0: reset meta
     cursor: Array  # int32, first slot of the E in-progress episodes (a multiple of E)
     num_valid: Array  # int32, finished slots that can be sampled, <= S - E
+    written: Array  # int32, entries 1..written of the E in-progress slots hold this episode's steps
     num_envs: int = struct.field(pytree_node=False, default=1)
     frame_stack: int = struct.field(pytree_node=False, default=1)  # >1: obs holds single frames
 
@@ -99,6 +107,7 @@ def init(
         skill=jnp.zeros((S, T, skill_dim), jnp.float32),
         cursor=jnp.zeros((), jnp.int32),
         num_valid=jnp.zeros((), jnp.int32),
+        written=jnp.zeros((), jnp.int32),
         num_envs=num_envs,
         frame_stack=frame_stack,
     )
@@ -136,6 +145,7 @@ def begin_episodes(buf: ReplayState, obs: Array, skill: Array) -> ReplayState:
         reward=_write(buf.reward, 0, jnp.zeros((E,)), c),
         discount=_write(buf.discount, 0, jnp.ones((E,)), c),
         skill=_write(buf.skill, 0, skill, c),
+        written=jnp.zeros((), jnp.int32),
     )
 
 
@@ -151,6 +161,7 @@ def add_step(
         reward=_write(buf.reward, t, reward, c),
         discount=_write(buf.discount, t, discount, c),
         skill=_write(buf.skill, t, skill, c),
+        written=jnp.asarray(t, jnp.int32),
     )
 
 
@@ -186,19 +197,48 @@ def gather(
 
 
 def sample_indices(
-    buf: ReplayState, key: PRNGKey, batch_size: int, nstep: int
+    buf: ReplayState, key: PRNGKey, batch_size: int, nstep: int, include_running: bool = False
 ) -> tuple[Array, Array]:
     """(slot [B], idx [B]): slot uniform among the num_valid finished slots before cursor (mod S),
-    idx ~ U{1..L-n+1}.
+    idx ~ U{1..L-n+1}. include_running: uniform over the finished slots' transitions and the E
+    in-progress slots' complete ones (idx <= written - n + 1) together.
 
-    With num_valid == 0 the slots are meaningless; the pipeline samples only after the seed frames.
+    With nothing sampleable the slots are meaningless; the pipeline samples only after the seed frames.
     """
+    if include_running:
+        return _sample_indices_with_running(buf, key, batch_size, nstep)
     k_slot, k_idx = jax.random.split(key)
     S, L = buf.num_slots, buf.episode_len
     back = jax.random.randint(k_slot, (batch_size,), 0, jnp.maximum(buf.num_valid, 1))
     slot = (buf.cursor - 1 - back) % S
     idx = jax.random.randint(k_idx, (batch_size,), 1, L - nstep + 2)
     return slot.astype(jnp.int32), idx.astype(jnp.int32)
+
+
+def _sample_indices_with_running(buf: ReplayState, key: PRNGKey, batch_size: int, nstep: int):
+    """One flat index u over [finished transitions | running transitions], then (slot, idx) of u."""
+    S, L, E = buf.num_slots, buf.episode_len, buf.num_envs
+    per_finished = L - nstep + 1
+    per_running = jnp.maximum(buf.written - nstep + 1, 0)  # complete n-step windows so far
+    n_finished = buf.num_valid * per_finished
+    total = n_finished + E * per_running
+    u = jax.random.randint(key, (batch_size,), 0, jnp.maximum(total, 1))
+    finished = u < n_finished
+    slot_f = (buf.cursor - 1 - u // per_finished) % S
+    idx_f = u % per_finished + 1
+    v = jnp.maximum(u - n_finished, 0)
+    m = jnp.maximum(per_running, 1)
+    slot_r = buf.cursor + v // m  # the E in-progress slots are cursor .. cursor+E-1 (no wrap: S % E == 0)
+    idx_r = v % m + 1
+    slot = jnp.where(finished, slot_f, slot_r)
+    idx = jnp.where(finished, idx_f, idx_r)
+    return slot.astype(jnp.int32), idx.astype(jnp.int32)
+
+
+def sampleable(buf: ReplayState, nstep: int, include_running: bool = False) -> Array:
+    """bool: whether anything can be sampled yet."""
+    ok = buf.num_valid > 0
+    return ok | (buf.written >= nstep) if include_running else ok
 
 
 def sample(
@@ -208,9 +248,10 @@ def sample(
     nstep: int,
     discount: float,
     skill_offset_fix: bool = False,
+    include_running: bool = False,
 ) -> Batch:
     """B n-step transitions (replay_buffer.py:_sample); reward and discount are [B]. O(B) cost."""
-    slot, idx = sample_indices(buf, key, batch_size, nstep)
+    slot, idx = sample_indices(buf, key, batch_size, nstep, include_running)
     return gather(buf, slot, idx, nstep, discount, skill_offset_fix)
 
 

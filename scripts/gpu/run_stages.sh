@@ -20,23 +20,30 @@ stage() {  # name, seconds, command...
   timeout --signal=INT --kill-after=10 "$limit" "$@" --out "$OUT/$name.md" 2>&1 | tee "$OUT/$name.log"
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
+flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders do not come back from the device)
+  (cd "runs/$1" && find . -name "*.csv" -o -name "config.json" | while read -r f; do
+    cp "$f" "$OUT/$1__$(echo "${f#./}" | tr / _)"; done)
+}
 finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDPG from scratch, 100k frames,
   # 10 seeds x the tasks (all vmapped; no tasks = the domain's four). The run lives in runs/ (git-ignored, kept
   # between calls while the machine stays warm) and checkpoints every chunk (10k frames), so a run cut by the
   # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT.
   local name=$1 domain=$2 envs=$3 limit=$(budget "$4"); shift 4
   local tasks=(); [ $# -gt 0 ] && tasks=(--finetune-tasks "$@")
+  local extra=(); [[ $name == fresh_* ]] && extra=(--sample-running-episodes)
   echo "=== $name (limit ${limit}s; resumes if runs/$name has a checkpoint)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   timeout --signal=INT --kill-after=30 "$limit" python scripts/finetune.py --domain "$domain" --method none \
     --snapshot 0 --num-seeds 10 --num-envs "$envs" --checkpoint-every-chunks 1 --replay-capacity 100000 \
-    "${tasks[@]}" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+    "${tasks[@]}" "${extra[@]}" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
-  (cd runs && find "$name" -name "*.csv" -exec cp --parents {} "$OUT/" \;)
+  flat_csvs "$name"
 }
 # E=16 (our default) is scores_*; URLB's one env per seed (E=1) is e1_*. E=1 is latency-bound (quadruped ~4 ms,
 # walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again to resume.
 scratch() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "scores_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
+# fresh_*: E=16 that also samples the running episodes' steps (--sample-running-episodes, not URLB).
+fresh() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "fresh_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
 e1() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "e1_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 1 "$limit" "$@"; }
 pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fine-tuning its 500k snapshot on the
   # domain's 4 tasks; resumable across calls on the warm machine like e1() (runs/ is kept while it stays warm).
@@ -49,7 +56,7 @@ pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fin
     --finetune-snapshots 500000 --replay-capacity 500000 --checkpoint-every-chunks 1 --out "runs/$name" 2>&1 \
     | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
-  (cd runs && find "$name" -name "*.csv" -exec cp --parents {} "$OUT/" \;)
+  flat_csvs "$name"
 }
 for s in "$@"; do
   case $s in
@@ -82,6 +89,9 @@ for s in "$@"; do
     scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;  # resumable
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
+    # fresh_<domain>[_<task>...]: scores_* with --sample-running-episodes (2026-12-16: E=16 walker from
+    # scratch scored ~60% of the paper, learning in steps of 16k frames; docs/RESULTS.md).
+    fresh_*) IFS=_ read -r _ domain rest <<< "$s"; fresh "$domain" 570 ${rest//_/ } ;;
     e1_*) IFS=_ read -r _ domain rest <<< "$s"; e1 "$domain" 570 ${rest//_/ } ;;
     # pre_<domain>_<method>: issue 4's 500k-frame scores for one method; send it again (warm machine) until its
     # summary shows rc=0. A 100k-frame chunk of 10 seeds is ~220 s (estimate), so ~4 calls per method and domain.
