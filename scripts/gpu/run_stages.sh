@@ -74,6 +74,8 @@ for s in "$@"; do
     # B=16 row (on CPU the analogous deep-chain blow-up was the fusion emitters: ../shared/MJX.md).
     envs_jaco_autotune0) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0" stage envs_jaco_autotune0 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 --steps 3 --repeats 2 ;;
     render) stage render 150 python scripts/benchmark_render.py ;;
+    # jaco alone at the three batch sizes (2026-12-16, H200: the 150 s render stage was cut at jaco B=1024).
+    render_jaco) stage render_jaco 240 python scripts/benchmark_render.py --domains jaco --batches 1 64 1024 ;;
     # A 10-seed walker chunk (16k frames per seed, 8k updates) is ~35 s (estimate: 1,000 B=160 steps + 8k vmapped
     # updates); with init and the first chunk, ~50 s per method after the compiles, so the methods take two calls.
     pipe_methods_a) stage pipe_methods_a 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt --seeds 10 --compile-workers 5 ;;
