@@ -34,6 +34,9 @@ class ProtoConfig:
     lr: float = 1e-4  # proto_opt (encoder + predictor + projector + protos)
     # URLB quirk (fixed at HEAD bb98f0c): False reproduces the paper-era bug where queue_ptr never advances.
     queue_ptr_fix: bool = True
+    # URLB quirk: the candidates' softmax over the batch has no temperature. True divides the scores by `tau`,
+    # as the proto loss does.
+    candidate_softmax_tau: bool = False
 
 
 class ProtoState(NamedTuple):
@@ -114,7 +117,9 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
         params = normalize_protos(mstate.params)
         z = l2_normalize(predictor.apply({"params": params["predictor"]}, batch.next_obs))  # [B, P]
         scores = (z @ params["protos"].T).T  # [K, B]
-        # URLB quirk: softmax over the batch with no temperature; one candidate per prototype
+        if cfg.candidate_softmax_tau:  # the fix; URLB quirk otherwise: no temperature
+            scores = scores / cfg.tau
+        # one candidate per prototype, drawn from a softmax over the batch
         candidates = jax.random.categorical(key, scores, axis=1)  # [K]
         queue = jax.lax.dynamic_update_slice(mstate.queue, z[candidates], (mstate.queue_ptr, 0))
         ptr = mstate.queue_ptr

@@ -92,10 +92,10 @@ def test_sinkhorn_matches_numpy():
     np.testing.assert_allclose(q.sum(axis=1), 1.0, rtol=1e-5)
 
 
-@pytest.mark.parametrize("fix", [True, False])
-def test_proto_loss_queue_and_reward(fix):
+@pytest.mark.parametrize("fix, tau_fix", [(True, False), (False, False), (True, True)])
+def test_proto_loss_queue_and_reward(fix, tau_fix):
     cfg = SMALL["proto"]
-    m = make_method("proto", D, A, queue_ptr_fix=fix, **cfg)
+    m = make_method("proto", D, A, queue_ptr_fix=fix, candidate_softmax_tau=tau_fix, **cfg)
     s0 = m.init(jax.random.key(0))
     batch = make_batch(m)
     obs, nobs = np_(batch.obs), np_(batch.next_obs)
@@ -119,7 +119,9 @@ def test_proto_loss_queue_and_reward(fix):
         p = jax.tree.map(np_, state.params)
         c = np_normalize(p["protos"], axis=1)
         z = np_normalize(np_dense(p["predictor"], nobs))
-        scores = (z @ c.T).T  # [K, B], softmax over the batch, no temperature
+        scores = (z @ c.T).T  # [K, B], softmax over the batch, no temperature (URLB quirk) ...
+        if tau_fix:
+            scores = scores / 0.1  # ... or the loss's temperature
         cand = np.asarray(jax.random.categorical(key, jnp.asarray(scores, jnp.float32), axis=1))
         queue[ptr:ptr + k_protos] = z[cand]
         if fix:
@@ -274,3 +276,8 @@ def test_unknown_hparam(name):
 def test_diayn_finetune_skill_fix_not_implemented():
     with pytest.raises(NotImplementedError):
         make_method("diayn", D, A, finetune_random_skills=False)
+
+
+def test_smm_best_z_fix_not_implemented():
+    with pytest.raises(NotImplementedError, match="random z"):
+        make_method("smm", D, A, random_z_per_episode=False)

@@ -225,3 +225,26 @@ def test_updates_wait_for_sampleable_data():
     assert not bool(urlb._has_data(early, jnp.int32(n))) and bool(urlb._has_data(early, jnp.int32(L)))
     assert bool(fresh._has_data(early, jnp.int32(n)))
     assert not bool(fresh._has_data(buf.replace(written=jnp.int32(n - 1)), jnp.int32(n - 1)))
+
+
+def test_pipeline_samples_under_the_configs_replay_rules():
+    """The replay quirk flags reach the learner's batches: the skill off-by-one (URLB's meta[idx-1] by
+    default, meta[idx] with replay_skill_offset_fix) and sample_running_episodes."""
+    from urlb_jax import replay
+
+    cfg = config.smoke(method="diayn")
+    E, L, K = cfg.num_envs, 5, 3
+    buf = replay.init(2 * E, L, 2, 1, K, E)
+    meta = jnp.arange(2 * E * (L + 1) * K, dtype=jnp.float32).reshape(2 * E, L + 1, K)
+    buf = buf.replace(skill=meta, num_valid=jnp.int32(E), cursor=jnp.int32(E), written=jnp.int32(L))
+    key = jax.random.key(0)
+    for fix in (False, True):
+        for running in (False, True):
+            c = dataclasses.replace(cfg, replay_skill_offset_fix=fix, sample_running_episodes=running)
+            got = Pipeline(c)._sample(buf, key)
+            want = replay.sample(buf, key, c.ddpg.batch_size, c.ddpg.nstep, c.ddpg.discount,
+                                 skill_offset_fix=fix, include_running=running)
+            jax.tree.map(np.testing.assert_array_equal, got, want)
+            slot, idx = replay.sample_indices(buf, key, c.ddpg.batch_size, c.ddpg.nstep, running)
+            np.testing.assert_array_equal(got.skill, meta[slot, idx if fix else idx - 1])
+            assert running == bool((np.asarray(slot) >= E).any())  # the running slots are E..2E-1

@@ -41,6 +41,9 @@ class PipelineConfig:
     # Not URLB (which samples finished episodes only): also sample the running episodes' complete n-step
     # windows, so that with E > 1 lockstep envs the newest data is not a whole episode old (urlb_jax.replay).
     sample_running_episodes: bool = False
+    # URLB quirk (SPEC §0.1, §8 item 13): a sampled transition carries the meta of step idx-1, the previous action's
+    # skill (off by one where the skill changes). True gives meta[idx], the skill that chose the action.
+    replay_skill_offset_fix: bool = False
     checkpoint_every_chunks: int = 0  # full learner-state checkpoint (replay included) every k chunks; 0 = off
     pretrain_chunk_frames: int = 100_000  # frames per compiled chunk between host callbacks
     ddpg: DDPGConfig = DDPGConfig()

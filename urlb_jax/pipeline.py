@@ -157,6 +157,13 @@ class Pipeline:
         mstate, intr = m.pixel_reward(mstate, raw, aug, k_reward, self.encoder_view(encoder.params))
         return agent, mstate, metrics, jax.lax.stop_gradient(intr)
 
+    def _sample(self, buffer, key):
+        """A batch of n-step transitions under the config's replay rules (URLB's by default)."""
+        c = self.cfg
+        return replay.sample(buffer, key, c.ddpg.batch_size, c.ddpg.nstep, c.ddpg.discount,
+                             skill_offset_fix=c.replay_skill_offset_fix,
+                             include_running=c.sample_running_episodes)
+
     def _gradient_step(self, reward_free: bool):
         method, ddpg, cfg = self.method, self.ddpg, self.cfg
         critic_trains_encoder = self.critic_trains_encoder(reward_free)
@@ -164,8 +171,7 @@ class Pipeline:
         def step(carry, key):
             agent, mstate, buffer = carry
             k_sample, k_method, k_reward, k_ddpg, k_aug = jax.random.split(key, 5)
-            batch = replay.sample(buffer, k_sample, cfg.ddpg.batch_size, cfg.ddpg.nstep,
-                                  cfg.ddpg.discount, include_running=cfg.sample_running_episodes)
+            batch = self._sample(buffer, k_sample)
             metrics = {}
             update_first = self.pixels and reward_free and method.pixel_update is not None
             if update_first:
@@ -293,10 +299,7 @@ class Pipeline:
         def regress(args):
             ls, skill = args
             keys = jax.random.split(key, n_batches + 1)
-            batches = [replay.sample(ls.buffer, k, self.cfg.ddpg.batch_size, self.cfg.ddpg.nstep,
-                                     self.cfg.ddpg.discount,
-                                     include_running=self.cfg.sample_running_episodes)
-                       for k in keys[:-1]]
+            batches = [self._sample(ls.buffer, k) for k in keys[:-1]]
             if self.pixels:  # aps.py regress_meta: obs = aug_and_encode(obs)
                 aug_keys = jax.random.split(keys[-1], n_batches + 1)
                 batches = [self._encode_batch(ls.agent, b, k)[0] for b, k in zip(batches, aug_keys)]
