@@ -218,7 +218,10 @@ def test_updates_wait_for_sampleable_data():
     from urlb_jax import replay
 
     cfg = config.smoke()
-    urlb, fresh = Pipeline(cfg), Pipeline(dataclasses.replace(cfg, sample_running_episodes=True))
+    assert cfg.num_envs > 1 and cfg.samples_running_episodes  # auto: on for E > 1 ...
+    assert not dataclasses.replace(cfg, num_envs=1).samples_running_episodes  # ... URLB's rule at E = 1
+    urlb = Pipeline(dataclasses.replace(cfg, sample_running_episodes=False))
+    fresh = Pipeline(dataclasses.replace(cfg, sample_running_episodes=True))
     n, L = cfg.ddpg.nstep, urlb.L
     buf = replay.init(2 * cfg.num_envs, L, 3, 2, 0, cfg.num_envs)
     early = buf.replace(written=jnp.int32(n))

@@ -38,9 +38,11 @@ class PipelineConfig:
     eval_every_frames: int = 10_000
     num_eval_episodes: int = 10
     replay_capacity: int = 1_000_000  # transitions per seed (and per fine-tune run)
-    # Not URLB (which samples finished episodes only): also sample the running episodes' complete n-step
-    # windows, so that with E > 1 lockstep envs the newest data is not a whole episode old (urlb_jax.replay).
-    sample_running_episodes: bool = False
+    # Also sample the running episodes' complete n-step windows (urlb_jax.replay). URLB samples finished
+    # episodes only; with E > 1 lockstep envs that makes the newest data a whole episode (L*E/2 updates) old,
+    # and walker from scratch at E=16 then scored 43-70% of the paper (docs/RESULTS.md). None = auto: on when
+    # num_envs > 1, off at URLB's E=1 (URLB's rule exactly). Use `samples_running_episodes` for the value.
+    sample_running_episodes: bool | None = None
     # URLB quirk (SPEC §0.1, §8 item 13): a sampled transition carries the meta of step idx-1, the previous action's
     # skill (off by one where the skill changes). True gives meta[idx], the skill that chose the action.
     replay_skill_offset_fix: bool = False
@@ -61,6 +63,13 @@ class PipelineConfig:
     @property
     def snapshots_to_finetune(self) -> tuple[int, ...]:
         return self.finetune_snapshots or self.snapshots
+
+    @property
+    def samples_running_episodes(self) -> bool:
+        """sample_running_episodes with None resolved: on when num_envs > 1."""
+        if self.sample_running_episodes is None:
+            return self.num_envs > 1
+        return self.sample_running_episodes
 
     @property
     def frames_per_vector_step(self) -> int:

@@ -162,7 +162,7 @@ class Pipeline:
         c = self.cfg
         return replay.sample(buffer, key, c.ddpg.batch_size, c.ddpg.nstep, c.ddpg.discount,
                              skill_offset_fix=c.replay_skill_offset_fix,
-                             include_running=c.sample_running_episodes)
+                             include_running=c.samples_running_episodes)
 
     def _gradient_step(self, reward_free: bool):
         method, ddpg, cfg = self.method, self.ddpg, self.cfg
@@ -282,7 +282,7 @@ class Pipeline:
     def _has_data(self, buffer, g):
         """Whether the replay has sampleable steps at global vector step g: the first episodes have
         finished (g >= L), or with sample_running_episodes the first n steps are written."""
-        if self.cfg.sample_running_episodes:
+        if self.cfg.samples_running_episodes:
             return replay.sampleable(buffer, self.cfg.ddpg.nstep, include_running=True)
         return g >= self.L
 

@@ -30,7 +30,7 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDP
   # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT.
   local name=$1 domain=$2 envs=$3 limit=$(budget "$4"); shift 4
   local tasks=(); [ $# -gt 0 ] && tasks=(--finetune-tasks "$@")
-  local extra=(); [[ $name == fresh_* ]] && extra=(--sample-running-episodes)
+  local extra=(); [[ $name == urlb16_* ]] && extra=(--sample-running-episodes False)
   echo "=== $name (limit ${limit}s; resumes if runs/$name has a checkpoint)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   timeout --signal=INT --kill-after=30 "$limit" python scripts/finetune.py --domain "$domain" --method none \
@@ -42,8 +42,9 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDP
 # E=16 (our default) is scores_*; URLB's one env per seed (E=1) is e1_*. E=1 is latency-bound (quadruped ~4 ms,
 # walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again to resume.
 scratch() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "scores_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
-# fresh_*: E=16 that also samples the running episodes' steps (--sample-running-episodes, not URLB).
-fresh() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "fresh_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
+# urlb16_*: E=16 under URLB's finished-episodes-only replay rule (the default before 2026-12-16, ninth session;
+# scores_* now also samples the running episodes' steps, --sample-running-episodes auto).
+urlb16() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "urlb16_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
 e1() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "e1_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 1 "$limit" "$@"; }
 pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fine-tuning its 500k snapshot on the
   # domain's 4 tasks; resumable across calls on the warm machine like e1() (runs/ is kept while it stays warm).
@@ -91,9 +92,9 @@ for s in "$@"; do
     scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;  # resumable
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
-    # fresh_<domain>[_<task>...]: scores_* with --sample-running-episodes (2026-12-16: E=16 walker from
-    # scratch scored ~60% of the paper, learning in steps of 16k frames; docs/RESULTS.md).
-    fresh_*) IFS=_ read -r _ domain rest <<< "$s"; fresh "$domain" 570 ${rest//_/ } ;;
+    # urlb16_<domain>[_<task>...]: scores_* under URLB's replay rule (2026-12-16, H200: E=16 walker from scratch
+    # scored 43-70% of the paper that way, learning in steps of 16k frames; docs/RESULTS.md).
+    urlb16_*) IFS=_ read -r _ domain rest <<< "$s"; urlb16 "$domain" 570 ${rest//_/ } ;;
     e1_*) IFS=_ read -r _ domain rest <<< "$s"; e1 "$domain" 570 ${rest//_/ } ;;
     # pre_<domain>_<method>: issue 4's 500k-frame scores for one method; send it again (warm machine) until its
     # summary shows rc=0. A 100k-frame chunk of 10 seeds is ~220 s (estimate), so ~4 calls per method and domain.
