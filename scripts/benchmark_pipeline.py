@@ -6,9 +6,9 @@
       --replay-capacity 20000 --conv-impl lax patches
 
 Every configuration's init and pre-training chunk (E*L frames, one episode per env) are compiled ahead of time
-first, `--compile-workers` at a time; then each configuration runs alone: init, the first chunk (no updates,
-because no episode has finished yet), then
-`--timed-chunks` further chunks, during which E/2 updates run every vector step. frames/s counts the
+first, `--compile-workers` at a time; then each configuration runs alone: init, the first chunk (updates only after the
+seed frames, and none at all under URLB's replay rule, `sample_running_episodes=False`, since no episode has
+finished yet), then `--timed-chunks` further chunks, during which E/2 updates run every vector step. frames/s counts the
 frames of all seeds. The 2M-frame wall time is an extrapolation of the steady state, labelled as such.
 Prints a markdown table last (and writes it to --out).
 """
@@ -76,7 +76,7 @@ def measure(built, timed_chunks):
     jax.block_until_ready(m)
     t_first = time.perf_counter() - t
     print(f"  {cfg.method} seeds={cfg.num_seeds} E={cfg.num_envs}: compile {compile_s:.1f}s, init {t_init:.1f}s, "
-          f"first chunk ({chunk} frames/seed, no updates yet) {t_first:.1f}s", flush=True)
+          f"first chunk ({chunk} frames/seed, updates after the seed frames) {t_first:.1f}s", flush=True)
     t = time.perf_counter()
     for c in range(1, 1 + timed_chunks):
         ls, m = chunk_fn(ls, jnp.int32(c))
