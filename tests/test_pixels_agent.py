@@ -172,7 +172,7 @@ def test_drqv2_baseline_trains_the_encoder_through_the_critic(reward_free):
     key = jax.random.PRNGKey(3)
     (new_agent, _, _), _ = pipe._gradient_step(reward_free)((agent, mstate, buf), key)
     k_sample, _, _, k_ddpg, k_aug = jax.random.split(key, 5)
-    batch = replay.sample(buf, k_sample, 16, 3, 0.99)
+    batch = pipe._sample(buf, k_sample)  # the pipeline's replay rules
     k_critic, _ = jax.random.split(k_ddpg)
 
     def critic_loss(feat, next_feat):
@@ -193,7 +193,7 @@ def test_unsupervised_encoder_is_trained_by_the_aux_loss_only_and_frozen_in_fine
     key = jax.random.PRNGKey(4)
     (pre_agent, _, _), _ = pipe._gradient_step(True)((agent, mstate, buf), key)
     k_sample, k_method, _, _, k_aug = jax.random.split(key, 5)
-    batch = replay.sample(buf, k_sample, 16, 3, 0.99)
+    batch = pipe._sample(buf, k_sample)  # the pipeline's replay rules
 
     def icm_loss(feat, next_feat):
         return pipe.method.encoder_loss(mstate, batch._replace(obs=feat, next_obs=next_feat), k_method)
@@ -249,7 +249,7 @@ def test_rnd_pixels_double_steps_the_shared_encoder_and_the_critic_sees_the_upda
     key = jax.random.PRNGKey(8)
     (new_agent, new_m, _), _ = pipe._gradient_step(True)((agent, mstate, buf), key)
     k_sample, k_method, _, _, _ = jax.random.split(key, 5)
-    raw = replay.sample(buf, k_sample, 16, 3, 0.99)
+    raw = pipe._sample(buf, k_sample)  # the pipeline's replay rules
     enc = pipe.encoder_view(agent.encoder.params)
     params = {"predictor": mstate.predictor, "encoder": agent.encoder.params}
     # independent numpy-free recomputation of RND.forward on its own augmented, BatchNorm2d-ed input
