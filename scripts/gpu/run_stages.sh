@@ -59,7 +59,8 @@ pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fin
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
 }
-for s in "$@"; do
+run_one() {  # one stage by name
+  local s=$1
   case $s in
     # Each stage compiles all its configurations first, W at a time (threads), then times them one by one.
     # 2026-12-15 (H100), one compile at a time: 16-25 s per batch size; walker 19-67 ms per step.
@@ -101,6 +102,13 @@ for s in "$@"; do
     pre_*) IFS=_ read -r _ domain method <<< "$s"; pre "$domain" "$method" 570 ;;
     *) echo "unknown stage $s" ;;
   esac
+}
+# A stage written bg:NAME runs in the background beside the next ones (e.g. a latency-bound E=1 run, which leaves
+# the GPU mostly idle, beside an E=16 one); the call waits for all of them before the tables. Their timings then
+# share the GPU, so never time benchmarks that way.
+for s in "$@"; do
+  if [[ $s == bg:* ]]; then run_one "${s#bg:}" > "$OUT/${s#bg:}.console" 2>&1 & else run_one "$s"; fi
 done
+wait
 echo; echo "##### tables"; cat "$OUT/summary.txt"
 for f in "$OUT"/*.md; do echo "--- $f"; cat "$f"; done
