@@ -158,7 +158,8 @@ class Pipeline:
         return agent, mstate, metrics, jax.lax.stop_gradient(intr)
 
     def _sample(self, buffer, key):
-        """A batch of n-step transitions under the config's replay rules (URLB's by default)."""
+        """A batch of n-step transitions under the config's replay rules (PipelineConfig.sample_running_episodes,
+        replay_skill_offset_fix)."""
         c = self.cfg
         return replay.sample(buffer, key, c.ddpg.batch_size, c.ddpg.nstep, c.ddpg.discount,
                              skill_offset_fix=c.replay_skill_offset_fix,
