@@ -149,6 +149,9 @@ def test_seed_in_batch_equals_seed_alone(smoke):
     chaotic physics amplifies batch-size-dependent rounding of XLA:CPU, so only the first steps are
     compared tightly; the learner updates themselves are checked under vmap in tests/test_ddpg.py.)"""
     cfg, _, _ = smoke
+    # URLB's replay rule: no episode finishes within the first chunk, so it has no updates and the agents must
+    # match exactly-ish (with updates, the chaotic trajectories' rounding would reach the learner).
+    cfg = dataclasses.replace(cfg, sample_running_episodes=False)
     alone = dataclasses.replace(cfg, num_seeds=1, seed=cfg.seed + 1)
     fb, fa = run.compiled(cfg), run.compiled(alone)
     lb = fb.init_pretrain(seed_keys(cfg))
