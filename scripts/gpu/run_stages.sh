@@ -39,15 +39,11 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDP
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
 }
-# E=16 (our default) is scores_*; URLB's one env per seed (E=1) is e1_*. E=1 is latency-bound (quadruped ~4 ms,
-# walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again to resume.
-scratch() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "scores_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
-# urlb16_*: E=16 under URLB's finished-episodes-only replay rule (the default before 2026-12-16, ninth session;
-# scores_* now also samples the running episodes' steps, --sample-running-episodes auto).
-urlb16() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "urlb16_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 16 "$limit" "$@"; }
-e1() { local domain=$1 limit=$2; shift 2; finetune_from_scratch "e1_$domain${1:+_$(IFS=_; echo "$*")}" "$domain" 1 "$limit" "$@"; }
+# From-scratch stages: scores_* is E=16 under today's default, urlb16_* E=16 under URLB's finished-episodes-only
+# replay rule (the default before 2026-12-16, ninth session), e1_* URLB's one env per seed. E=1 is latency-bound
+# (quadruped ~4 ms, walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again.
 pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fine-tuning its 500k snapshot on the
-  # domain's 4 tasks; resumable across calls on the warm machine like e1() (runs/ is kept while it stays warm).
+  # domain's 4 tasks; resumable across calls on the warm machine like the e1_* stages (runs/ is kept while it stays warm).
   local domain=$1 method=$2 limit=$(budget "$3") name=pre_$1_$2
   echo "=== $name (limit ${limit}s; resumes if runs/$name has checkpoints)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
@@ -90,13 +86,12 @@ run_one() {  # one stage by name
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
-    scores_*) IFS=_ read -r _ domain task <<< "$s"; scratch "$domain" 570 ${task:+$task} ;;  # resumable
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
     # urlb16_<domain>[_<task>...]: scores_* under URLB's replay rule (2026-12-16, H200: E=16 walker from scratch
     # scored 43-70% of the paper that way, learning in steps of 16k frames; docs/RESULTS.md).
-    urlb16_*) IFS=_ read -r _ domain rest <<< "$s"; urlb16 "$domain" 570 ${rest//_/ } ;;
-    e1_*) IFS=_ read -r _ domain rest <<< "$s"; e1 "$domain" 570 ${rest//_/ } ;;
+    scores_*|urlb16_*|e1_*) IFS=_ read -r kind domain rest <<< "$s"
+      finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 ${rest//_/ } ;;
     # pre_<domain>_<method>: issue 4's 500k-frame scores for one method; send it again (warm machine) until its
     # summary shows rc=0. A 100k-frame chunk of 10 seeds is ~220 s (estimate), so ~4 calls per method and domain.
     pre_*) IFS=_ read -r _ domain method <<< "$s"; pre "$domain" "$method" 570 ;;
