@@ -259,3 +259,54 @@ def test_report_writes_every_table_and_plot(results_dir, tmp_path):
         assert diayn["paper_mean"] == "584.0"
         assert "(584 ± 25)" in text
     assert "—" in text  # cells we have no runs for are shown as missing (diayn at 2M)
+
+
+def _write_run(path, rows):
+    path.mkdir(parents=True)
+    with open(path / "results.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            [
+                "obs_type",
+                "domain",
+                "task",
+                "method",
+                "pretrain_frames",
+                "seed",
+                "frame",
+                "episode_reward",
+            ]
+        )
+        w.writerows(rows)
+
+
+def test_compare_runs_table(tmp_path):
+    """scripts/compare_runs.py: mean ± s.e. per run at every frame, "–" where a run has no eval."""
+    spec = importlib.util.spec_from_file_location(
+        "compare_runs", REPO / "scripts" / "compare_runs.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cell = ["states", "walker", "stand", "random_init", 0]
+    _write_run(
+        tmp_path / "a",
+        [cell + [s, f, r] for s, f, r in [(1, 0, 10), (2, 0, 20), (1, 10, 30), (2, 10, 50)]],
+    )
+    _write_run(
+        tmp_path / "b",
+        [cell + [s, 0, r] for s, r in [(1, 100), (2, 104)]]
+        + [["states", "walker", "run", "random_init", 0, 1, 0, 5.0]],
+    )  # a cell only b has
+    # A label may hold "=" (the path is what follows the last one).
+    md = mod.main(
+        [f"E=1={tmp_path / 'a'}", f"E=16={tmp_path / 'b'}", "--out", str(tmp_path / "out")]
+    )
+    lines = md.read_text().splitlines()
+    assert lines[0] == "| domain | task | method | frame | E=1 | E=16 |"
+    assert lines[2:] == [
+        "| walker | stand | random_init | 0 | 15 ± 5 | 102 ± 2 |",  # std(ddof=1)/sqrt(2)
+        "| walker | stand | random_init | 10 | 40 ± 10 | – |",
+    ]
+    assert (tmp_path / "out" / "compare_walker.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="LABEL=RESULTS_DIR"):
+        mod.parse_runs(["no-label"])
