@@ -98,10 +98,11 @@ run_one() {  # one stage by name
     *) echo "unknown stage $s" ;;
   esac
 }
-# A stage written bg:NAME runs in the background beside the next ones (e.g. a latency-bound E=1 run, which leaves
-# the GPU mostly idle, beside an E=16 one); the call waits for all of them before the tables. Stages start in the
-# order given, so a bg: stage goes before the stage it should run beside (bg:e1_walker_stand_run scores_walker). Their timings then
-# share the GPU, so never time benchmarks that way.
+# A stage written bg:NAME runs in the background beside the next ones; the call waits for all of them before the
+# tables. Stages start in the order given, so a bg: stage goes before the stage it should run beside. They share the
+# GPU, so never time benchmarks that way. 2026-12-16 (H200, tenth session): bg:e1_walker_stand_run beside
+# scores_walker_stand_run starved the latency-bound E=1 run (not one 10k block in 595 s) and slowed the E=16 one;
+# run E=1 stages alone.
 for s in "$@"; do
   if [[ $s == bg:* ]]; then run_one "${s#bg:}" > "$OUT/${s#bg:}.console" 2>&1 & else run_one "$s"; fi
 done
