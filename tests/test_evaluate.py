@@ -265,18 +265,7 @@ def _write_run(path, rows):
     path.mkdir(parents=True)
     with open(path / "results.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(
-            [
-                "obs_type",
-                "domain",
-                "task",
-                "method",
-                "pretrain_frames",
-                "seed",
-                "frame",
-                "episode_reward",
-            ]
-        )
+        w.writerow(FIELDS)
         w.writerows(rows)
 
 
