@@ -24,7 +24,11 @@ def main(argv=None):
         snapshot = int(argv[i + 1])
         del argv[i:i + 2]
     cfg, args = cli.parse(__doc__ + "\n  --snapshot FRAMES (0 = from scratch)", argv)
-    rows = run.run_finetune(cfg, args.out, snapshot, progress=not args.no_progress)
+    try:
+        rows = run.run_finetune(cfg, args.out, snapshot, progress=not args.no_progress,
+                                deadline=cli.deadline(args))
+    except run.TimeLimitReached as err:
+        cli.stopped_for_time(err)
     last = max(r["frame"] for r in rows)
     for r in rows:
         if r["frame"] == last:

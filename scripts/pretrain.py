@@ -19,15 +19,23 @@ def main(argv=None):
     extra = [a for a in (argv if argv is not None else sys.argv[1:]) if a == "--then-finetune"]
     argv = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--then-finetune"]
     cfg, args = cli.parse(__doc__ + "\n  --then-finetune: fine-tune the snapshots afterwards.", argv)
-    if extra or args.preset.startswith("smoke"):
-        rows = run.run_pipeline(cfg, args.out, progress=not args.no_progress)
+    try:
+        return _run(cfg, args, pipeline=bool(extra) or args.preset.startswith("smoke"))
+    except run.TimeLimitReached as err:
+        cli.stopped_for_time(err)
+
+
+def _run(cfg, args, pipeline: bool):
+    deadline = cli.deadline(args)
+    if pipeline:
+        rows = run.run_pipeline(cfg, args.out, progress=not args.no_progress, deadline=deadline)
         last = max(r["frame"] for r in rows)
         for r in rows:
             if r["frame"] == last:
                 print(f"{r['domain']}_{r['task']} {r['method']}@{r['pretrain_frames']} seed {r['seed']}: "
                       f"{r['episode_reward']:.1f}")
     else:
-        run.run_pretrain(cfg, args.out, progress=not args.no_progress)
+        run.run_pretrain(cfg, args.out, progress=not args.no_progress, deadline=deadline)
     print(f"outputs in {os.path.join(args.out, cfg.obs_type, cfg.domain, cfg.method)}")
     return cfg
 

@@ -41,3 +41,18 @@ def test_smoke_preset_with_jaco_fine_tunes_a_jaco_task():
     assert cfg.finetune_tasks == ("stand",)  # quadruped has a stand task: kept
     cfg, _ = cli.parse("test", ["--preset", "smoke", "--domain", "jaco", "--finetune-tasks", "reach_top_right"])
     assert cfg.finetune_tasks == ("reach_top_right",)
+
+
+def test_time_limit_flag_gives_a_deadline_and_exit_code_3(capsys):
+    import time
+
+    from urlb_jax import run
+
+    _, args = cli.parse("test", ["--preset", "smoke", "--time-limit-s", "60"])
+    assert 59 < cli.deadline(args) - time.monotonic() <= 60
+    _, args = cli.parse("test", ["--preset", "smoke"])
+    assert cli.deadline(args) is None
+    with pytest.raises(SystemExit) as stop:
+        cli.stopped_for_time(run.TimeLimitReached("pre-training", 2000))
+    assert stop.value.code == cli.TIME_LIMIT_EXIT_CODE == 3
+    assert "stopped at 2000 frames" in capsys.readouterr().err

@@ -8,6 +8,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -140,6 +141,32 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
     assert run.run_pretrain(cfg, str(tmp_path), progress=False) == {}
     rows_c = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
     assert rows_c == rows_b
+
+
+def test_time_limit_stops_at_a_checkpoint_and_resumes(smoke, tmp_path, monkeypatch):
+    """A deadline already passed stops each phase after its first chunk, with a checkpoint there even when
+    checkpoints are due only every 5 chunks, and the resumed run ends with the uninterrupted results."""
+    cfg, root, _ = smoke
+    every5 = dataclasses.replace(cfg, checkpoint_every_chunks=5)
+    compiled = run.compiled  # checkpoint_every_chunks is host-side only: reuse the fixture's compile
+    monkeypatch.setattr(run, "compiled", lambda c: compiled(dataclasses.replace(c, checkpoint_every_chunks=1)))
+    now = time.monotonic()
+    with pytest.raises(run.TimeLimitReached, match="pre-training stopped at 2000 frames") as stop:
+        run.run_pretrain(every5, str(tmp_path), progress=False, deadline=now)
+    assert stop.value.frames == 2000
+    run.run_pretrain(every5, str(tmp_path), progress=False, deadline=time.monotonic() + 3600)
+    with pytest.raises(run.TimeLimitReached, match="fine-tuning 4000 stopped at 2000") as stop:
+        run.run_finetune(every5, str(tmp_path), 4000, progress=False, deadline=now)
+    d = checkpoint.run_dir(tmp_path, cfg) / "finetune_4000"
+    assert {r["frame"] for r in _read_csv(d / "results.csv")} == {"0", "2000"}  # written before stopping
+    rows = run.run_finetune(every5, str(tmp_path), 4000, progress=False)
+    ref = _read_csv(checkpoint.run_dir(root, cfg) / "finetune_4000" / "results.csv")
+    np.testing.assert_allclose([r["episode_reward"] for r in rows],
+                               [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
+    # Without checkpoints there is nothing to resume from: refused before any work.
+    with pytest.raises(ValueError, match="--checkpoint-every-chunks"):
+        run.run_finetune(dataclasses.replace(cfg, checkpoint_every_chunks=0), str(tmp_path / "x"), 0,
+                         progress=False, deadline=now)
 
 
 @pytest.mark.slow  # a second pipeline compile (~2.5 min on CPU); the learner-level check (tests/test_ddpg.py) runs in CI

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import argparse
 import ast
-import importlib
 import dataclasses
+import importlib
 import sys
+import time
 
 import tyro
 
@@ -34,6 +35,20 @@ def _tasks_for_domain(cfg: config_lib.PipelineConfig, default: config_lib.Pipeli
     return cfg
 
 
+TIME_LIMIT_EXIT_CODE = 3  # a run stopped by --time-limit-s: resumable, not failed
+
+
+def deadline(args: argparse.Namespace) -> float | None:
+    """--time-limit-s as a time.monotonic() instant, counted from now (the drivers' `deadline`)."""
+    return None if args.time_limit_s is None else time.monotonic() + args.time_limit_s
+
+
+def stopped_for_time(err: Exception) -> None:
+    """A run.TimeLimitReached: say where it stopped and exit with TIME_LIMIT_EXIT_CODE."""
+    print(err, file=sys.stderr)
+    sys.exit(TIME_LIMIT_EXIT_CODE)
+
+
 def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.PipelineConfig, argparse.Namespace]:
     """`--preset {paper,smoke,paper-pixels,smoke-pixels}` picks the defaults; every PipelineConfig field is then a flag
     (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
@@ -44,6 +59,8 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
     pre.add_argument("--out", default="runs")
     pre.add_argument("--hparam", action="append", default=[])
     pre.add_argument("--no-progress", action="store_true")
+    pre.add_argument("--time-limit-s", type=float, default=None,
+                     help="stop between chunks, with a checkpoint, before this many seconds pass (exit code 3)")
     pre.add_argument("--import", dest="imports", action="append", default=[],
                      help="import this module first (e.g. one that registers a new method)")
     known, rest = pre.parse_known_args(argv)
@@ -52,7 +69,7 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
     default = PRESETS[known.preset](**preset_overrides)
     cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
                    + "\n\nAlso: --preset {paper,smoke,paper-pixels,smoke-pixels} (defaults), --out DIR, --hparam key=value, --import MODULE,"
-                   " --no-progress.")
+                   " --no-progress, --time-limit-s SECONDS.")
     cfg = _tasks_for_domain(cfg, default)
     if known.hparam:
         hp = dict(cfg.method_hparams)

@@ -81,11 +81,38 @@ def _restore(cfg: PipelineConfig, layout, ckpt_dir, state_shapes) -> tuple[Any, 
     return layout.from_local(ls), progress  # distributed
 
 
+class TimeLimitReached(Exception):
+    """A driver stopped between chunks because the next one would pass its deadline. The phase's
+    checkpoint is saved at `frames`, so the same command (or call) resumes from there."""
+
+    def __init__(self, phase: str, frames: int):
+        super().__init__(f"time limit: {phase} stopped at {frames} frames with a checkpoint there; "
+                         "run the same command again to resume")
+        self.phase, self.frames = phase, frames
+
+
+def _check_deadline(cfg: PipelineConfig, layout, deadline: float | None) -> None:
+    if deadline is None:
+        return
+    if not cfg.checkpoint_every_chunks:
+        raise ValueError("a time limit needs checkpoints to resume from: set --checkpoint-every-chunks K (K >= 1)")
+    if layout.multiprocess:  # each process would decide alone, and a barrier would hang
+        raise ValueError("a time limit is single-process only (jax.distributed runs would stop unevenly)")
+
+
+def _next_chunk_misses(deadline: float | None, last_chunk_s: float) -> bool:
+    """True when a chunk as long as the last one (the first includes its compile: conservative) would end
+    after `deadline` (a time.monotonic() instant)."""
+    return deadline is not None and time.monotonic() + last_chunk_s > deadline
+
+
 def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
-                 stop_after_chunks: int | None = None) -> dict[int, Snapshot]:
+                 stop_after_chunks: int | None = None, deadline: float | None = None) -> dict[int, Snapshot]:
     """Reward-free pre-training of cfg.num_seeds seeds at once; returns {frames: Snapshot} and writes
     snapshots to disk. Resumes from the last checkpoint if one exists (and checkpointing is on).
-    `stop_after_chunks` ends the process early (as a kill would), for resume tests."""
+    `stop_after_chunks` ends the process early (as a kill would), for resume tests. `deadline` (a
+    time.monotonic() instant) stops between chunks with a checkpoint and raises TimeLimitReached; at least
+    one chunk runs."""
     fns = compiled(cfg)
     directory = checkpoint.run_dir(out_root, cfg)
     checkpoint.write_config(directory, cfg)
@@ -94,6 +121,7 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
     n_chunks = cfg.pretrain_frames // cfg.pretrain_chunk_frames
 
     layout = distributed.Layout.create(cfg.num_seeds)  # distributed: seeds over all devices
+    _check_deadline(cfg, layout, deadline)
     keys = layout.place(seed_keys(cfg))
     start, rows = 0, []
     ckpt_dir = layout.file(directory / "checkpoints" / "pretrain")  # distributed: per process
@@ -108,6 +136,7 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
                desc=f"pretrain {cfg.domain}/{cfg.method}", unit="frame", disable=not progress)
     t0 = time.perf_counter()
     for c in range(start, n_chunks):
+        t_chunk = time.monotonic()
         ls, metrics = chunk_fn(ls, jnp.int32(c))
         metrics = layout.host(metrics)  # distributed: [num_seeds] numpy on every process
         frames = (c + 1) * cfg.pretrain_chunk_frames
@@ -117,7 +146,8 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
             snapshots[frames] = snap
             distributed.save_snapshot(layout, directory, frames, snap, cfg)
         _write_rows(layout.file(directory / "pretrain_metrics.csv"), rows)
-        if cfg.checkpoint_every_chunks and (c + 1) % cfg.checkpoint_every_chunks == 0:
+        out_of_time = c + 1 < n_chunks and _next_chunk_misses(deadline, time.monotonic() - t_chunk)
+        if cfg.checkpoint_every_chunks and ((c + 1) % cfg.checkpoint_every_chunks == 0 or out_of_time):
             distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls),  # distributed
                                         {"next_chunk": c + 1, "rows": rows})
         bar.update(cfg.pretrain_chunk_frames)
@@ -125,6 +155,9 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
                         intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
         if stop_after_chunks is not None and c + 1 - start >= stop_after_chunks:
             break
+        if out_of_time:
+            bar.close()
+            raise TimeLimitReached("pre-training", frames)
     bar.close()
     distributed.finish(layout, directory)  # distributed: process 0 merges per-process tables
     return snapshots
@@ -132,10 +165,11 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
 
 def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                  snapshot: Snapshot | None = None, progress: bool = True,
-                 stop_after_blocks: int | None = None) -> list[dict]:
+                 stop_after_blocks: int | None = None, deadline: float | None = None) -> list[dict]:
     """Fine-tunes every (seed, task) pair at once from the snapshot at `snapshot_frames` (0: from
     scratch, the random-init baseline). The snapshot comes from memory or, if None, from disk.
-    Returns and writes the result rows (RESULT_COLUMNS)."""
+    Returns and writes the result rows (RESULT_COLUMNS). `deadline`: as in run_pretrain (the results so
+    far are written before TimeLimitReached)."""
     fns = compiled(cfg)
     pipe = fns.pipe
     directory = checkpoint.run_dir(out_root, cfg)
@@ -145,6 +179,7 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     keys = jax.vmap(finetune_key, in_axes=(0, 0, None))(
         seed_keys(cfg)[seeds], task_ids, snapshot_frames)
     layout = distributed.Layout.create(len(seeds))  # distributed: seed x task pairs over devices
+    _check_deadline(cfg, layout, deadline)
     task_ids, keys = layout.place((task_ids, keys))
 
     if snapshot_frames and snapshot is None:
@@ -185,6 +220,7 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                disable=not progress)
     t0 = time.perf_counter()
     for b in range(start, n_blocks):
+        t_block = time.monotonic()
         ls, metrics, returns = block_fn(ls, jnp.int32(b))
         metrics, returns = layout.host((metrics, returns))  # distributed
         frame = (b + 1) * cfg.eval_every_frames
@@ -193,7 +229,8 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                                           enumerate(_metric_rows(metrics, seed_ids, frame=frame))])
         _write_rows(layout.file(out / "results.csv"), results)  # distributed: per-process files
         _write_rows(layout.file(out / "metrics.csv"), metric_rows)
-        if cfg.checkpoint_every_chunks and (b + 1) % cfg.checkpoint_every_chunks == 0:
+        out_of_time = b + 1 < n_blocks and _next_chunk_misses(deadline, time.monotonic() - t_block)
+        if cfg.checkpoint_every_chunks and ((b + 1) % cfg.checkpoint_every_chunks == 0 or out_of_time):
             distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls),  # distributed
                                         {"next_block": b + 1, "results": results,
                                          "metrics": metric_rows})
@@ -202,19 +239,24 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                         eval=f"{float(np.mean(returns)):.1f}")
         if stop_after_blocks is not None and b + 1 - start >= stop_after_blocks:
             break
+        if out_of_time:
+            bar.close()
+            raise TimeLimitReached(f"fine-tuning {snapshot_frames}", frame)
     bar.close()
     _write_rows(layout.file(out / "results.csv"), results)
     distributed.finish(layout, out)  # distributed: process 0 merges results.p<k>.csv
     return results
 
 
-def run_pipeline(cfg: PipelineConfig, out_root: str, progress: bool = True) -> list[dict]:
+def run_pipeline(cfg: PipelineConfig, out_root: str, progress: bool = True,
+                 deadline: float | None = None) -> list[dict]:
     """Pre-train, then fine-tune every requested snapshot on every task. method 'none' runs only the
-    from-scratch baseline."""
+    from-scratch baseline. `deadline` is shared by all the phases (see run_pretrain)."""
     if cfg.method == "none":
-        return run_finetune(cfg, out_root, 0, progress=progress)
-    snapshots = run_pretrain(cfg, out_root, progress=progress)
+        return run_finetune(cfg, out_root, 0, progress=progress, deadline=deadline)
+    snapshots = run_pretrain(cfg, out_root, progress=progress, deadline=deadline)
     rows = []
     for frames in cfg.snapshots_to_finetune:
-        rows += run_finetune(cfg, out_root, frames, snapshots.get(frames), progress=progress)
+        rows += run_finetune(cfg, out_root, frames, snapshots.get(frames), progress=progress,
+                             deadline=deadline)
     return rows

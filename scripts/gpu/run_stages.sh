@@ -28,6 +28,9 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDP
   # 10 seeds x the tasks (all vmapped; no tasks = the domain's four). The run lives in runs/ (git-ignored, kept
   # between calls while the machine stays warm) and checkpoints every chunk (10k frames), so a run cut by the
   # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT.
+  # --time-limit-s stops it between chunks, at a checkpoint, before the limit (rc=3: resumable); the timeout
+  # stays as the backstop (2026-12-16, tenth session: SIGINT could not stop a 110 s chunk, rc=137, the
+  # chunk in flight lost).
   local name=$1 domain=$2 envs=$3 limit=$(budget "$4"); shift 4
   local tasks=(); [ $# -gt 0 ] && tasks=(--finetune-tasks "$@")
   local extra=(); [[ $name == urlb16_* ]] && extra=(--sample-running-episodes False)
@@ -35,6 +38,7 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDP
   local t0=$SECONDS
   timeout --signal=INT --kill-after=30 "$limit" python scripts/finetune.py --domain "$domain" --method none \
     --snapshot 0 --num-seeds 10 --num-envs "$envs" --checkpoint-every-chunks 1 --replay-capacity 100000 \
+    --time-limit-s $((limit - 15)) \
     "${tasks[@]}" "${extra[@]}" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
@@ -50,7 +54,8 @@ pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fin
   # A 500k capacity holds all 500k frames, so sampling is URLB's 1M buffer's (fine-tuning starts a new replay).
   timeout --signal=INT --kill-after=30 "$limit" python scripts/pretrain.py --then-finetune --domain "$domain" \
     --method "$method" --num-seeds 10 --pretrain-frames 500000 --snapshots 100000 500000 \
-    --finetune-snapshots 500000 --replay-capacity 500000 --checkpoint-every-chunks 1 --out "runs/$name" 2>&1 \
+    --finetune-snapshots 500000 --replay-capacity 500000 --checkpoint-every-chunks 1 \
+    --time-limit-s $((limit - 15)) --out "runs/$name" 2>&1 \
     | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
