@@ -7,6 +7,7 @@ import dataclasses
 import importlib
 import sys
 import time
+from typing import NoReturn
 
 import tyro
 
@@ -43,7 +44,7 @@ def deadline(args: argparse.Namespace) -> float | None:
     return None if args.time_limit_s is None else time.monotonic() + args.time_limit_s
 
 
-def stopped_for_time(err: Exception) -> None:
+def stopped_for_time(err: Exception) -> NoReturn:
     """A run.TimeLimitReached: say where it stopped and exit with TIME_LIMIT_EXIT_CODE."""
     print(err, file=sys.stderr)
     sys.exit(TIME_LIMIT_EXIT_CODE)
