@@ -1,6 +1,6 @@
 """Jaco reach: URLB's composer task `MTReach` (url_benchmark custom_dmc_tasks/jaco.py), in MJX.
 
-Three parts (SPEC §1.5, docs/ENVIRONMENTS_JACO.md):
+Three parts (SPEC §1.5, docs/ENVIRONMENTS.md § Jaco):
 - `make_dm_control_env(task, seed)`: the dm_control reference, assembled as URLB does (Standard arena,
   JacoArm at ARM_OFFSET, JacoHand with the pinch site as TCP, a Duplo 2x4 brick as the free target,
   10 s / 0.04 s = 250 control steps with dm_control 1.0.52). Used by the tests and by the bank script.
@@ -43,7 +43,7 @@ N_SUBSTEPS = 20
 EPISODE_FRAMES = 250  # dm_control >= Oct 2024 resets the time after the prop settles (SPEC §0.3)
 OBS_DIM = 55
 # Convex hulls of the robot meshes limited to 32 vertices for MJX (MJX's SAT cost grows with the hull size;
-# with dm_control's 130-230-vertex hulls XLA:CPU needs > 7 min to compile a control step). docs/ENVIRONMENTS_JACO.md.
+# with dm_control's 130-230-vertex hulls XLA:CPU needs > 7 min to compile a control step). docs/ENVIRONMENTS.md § Jaco.
 MAXHULLVERT = 32
 BANK_PATH = os.path.join(os.path.dirname(__file__), "assets", "jaco_init_bank.npz")
 
@@ -149,7 +149,7 @@ DUPLO_CONTACTS = ("robot", "hand")
 def mjx_model_from_dm_control(mj_model: mujoco.MjModel, *, cone: str = "elliptic",
                               self_collision: bool = False, duplo_contacts: str = "robot") -> mujoco.MjModel:
     """A copy of dm_control's compiled model with the explicit changes MJX-JAX needs (measured effects:
-    docs/ENVIRONMENTS_JACO.md).
+    docs/ENVIRONMENTS.md § Jaco).
 
     1. The 6 arm/hand ring cylinders get contype = conaffinity = 0: MJX-JAX has no cylinder-mesh collision
        (`put_model` raises). They have mass 0, so only their contacts disappear.
@@ -411,7 +411,7 @@ def build_from_options(opts: physics_settings.Options, settings: str = "custom")
         observe=observe,
         rewards=(reward,) * len(TASKS),
         settings=settings,
-        notes="MJX model changes vs dm_control: see mjx_model_from_dm_control and docs/ENVIRONMENTS_JACO.md",
+        notes="MJX model changes vs dm_control: see mjx_model_from_dm_control and docs/ENVIRONMENTS.md § Jaco",
     )
     return spec, mjx.put_model(mj_model, device=jax.local_devices()[0])  # this process's device (multi-host)
 
