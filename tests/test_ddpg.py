@@ -171,9 +171,10 @@ def test_update_order_and_target():
     ga = jax.grad(lambda p: ddpg.actor_loss(p, critic, batch, k_a)[0])(state.actor_params)
     u, _ = tx.update(ga, state.actor_opt_state, state.actor_params)
     actor = optax.apply_updates(state.actor_params, u)
-    close = lambda a, b: jax.tree.map(
-        lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6), a, b
-    )
+    def close(a, b):
+        return jax.tree.map(
+            lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6), a, b
+        )
     close(new.critic_params, critic)
     close(new.actor_params, actor)
     close(
@@ -221,7 +222,8 @@ def test_init_from(full, sync, init_critic):
     )  # non-trivial opt state
     fresh = ddpg.init(jax.random.key(3))
     out = ddpg.init_from(fresh, pre, transfer_full_critic=full)
-    same = lambda a, b: jax.tree.map(np.testing.assert_array_equal, a, b)
+    def same(a, b):
+        return jax.tree.map(np.testing.assert_array_equal, a, b)
     same(out.actor_params, pre.actor_params)
     if not init_critic:
         same(out.critic_params, fresh.critic_params)

@@ -23,7 +23,8 @@ def make_batch(method, seed=0, b=B):
     rng = np.random.default_rng(seed)
     keys = jax.random.split(jax.random.key(seed), b)
     skill = jax.vmap(method.sample_skill)(keys) if method.skill_dim else jnp.zeros((b, 0))
-    f = lambda *s: jnp.asarray(rng.normal(size=s), jnp.float32)
+    def f(*s):
+        return jnp.asarray(rng.normal(size=s), jnp.float32)
     return Batch(obs=f(b, D), action=f(b, A), reward=f(b), discount=jnp.ones(b), next_obs=f(b, D),
                  skill=skill)
 

@@ -121,7 +121,8 @@ def _flat_payload(tree: Any) -> dict:
 def _restore_tree(path: Path, like: Any, process_local: bool = False) -> Any:
     """Restores into the structure of `like` (arrays or ShapeDtypeStructs)."""
     leaves, treedef = jax.tree.flatten(like)
-    spec = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+    def spec(x):
+        return jax.ShapeDtypeStruct(np.shape(x), x.dtype)
     abstract = {f"leaf_{i:05d}": spec(x) for i, x in enumerate(leaves) if np.prod(np.shape(x)) > 0}
     abstract["num_leaves"] = jax.ShapeDtypeStruct((), np.asarray(0).dtype)
     payload = _checkpointer(process_local).restore(Path(path).absolute() / "tree",
