@@ -43,6 +43,11 @@ def _read_csv(path):
         return list(csv.DictReader(f))
 
 
+def _row_key(row):
+    """A results row's identity: (task, seed, frame)."""
+    return (row["task"], row["seed"], row["frame"])
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("localhost", 0))
@@ -147,9 +152,7 @@ def test_sharded_run_equals_single_device(runs):
     single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
     sharded = _read_csv(dirs["sharded"] / "finetune_4000" / "results.csv")
     assert len(single) == 3 * NUM_SEEDS * len(cfg.tasks)  # frames 0, 2000, 4000; phantoms dropped
-    def key(r):
-        return (r["task"], r["seed"], r["frame"])
-    assert [key(r) for r in sharded] == [key(r) for r in single]
+    assert [_row_key(r) for r in sharded] == [_row_key(r) for r in single]
     assert all(np.isfinite(float(r["episode_reward"])) for r in sharded)
     a = _read_csv(dirs["sharded"] / "pretrain_metrics.csv")
     b = _read_csv(dirs["single"] / "pretrain_metrics.csv")
@@ -178,10 +181,8 @@ def test_two_processes_write_their_own_rows_and_merge(runs):
     assert {r["seed"] for r in parts[0]} == {"1", "2"} and {r["seed"] for r in parts[1]} == {"3"}
     merged = _read_csv(ft / "results.csv")
     single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
-    def key(r):
-        return (r["task"], r["seed"], r["frame"])  # (values: see the sharded test)
-    assert sorted(map(key, merged)) == sorted(map(key, single))
-    assert sorted(map(key, merged)) == sorted(map(key, parts[0] + parts[1]))
+    assert sorted(map(_row_key, merged)) == sorted(map(_row_key, single))  # (values: see the sharded test)
+    assert sorted(map(_row_key, merged)) == sorted(map(_row_key, parts[0] + parts[1]))
     assert len(_read_csv(d / "pretrain_metrics.csv")) == 2 * NUM_SEEDS
     assert not list((d / "snapshots").glob("*.p*"))  # parts merged into the usual snapshot layout
     from urlb_jax import checkpoint

@@ -26,7 +26,7 @@ class PipelineConfig:
     method: str = "icm"  # agents.base.METHODS name; "none" = no intrinsic reward (from-scratch DDPG)
     obs_type: str = "states"
     num_seeds: int = 10
-    seed: int = 1  # base seed; seed i of the batch uses PRNGKey(seed + i) (so --seed 3 starts a new set after seeds 1, 2)
+    seed: int = 1  # base seed; seed i of the batch uses PRNGKey(seed + i), so seeds 1, 2 then --seed 3
     num_envs: int = 16  # E environments per seed (URLB: 1); see docs/PIPELINE.md for the measured effect
     action_repeat: int = 1  # 1 for states, 2 for pixels
     physics: str = "fast"  # envs.physics_settings.SETTINGS

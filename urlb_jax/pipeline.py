@@ -166,7 +166,7 @@ class Pipeline:
                              include_running=c.samples_running_episodes)
 
     def _gradient_step(self, reward_free: bool):
-        method, ddpg, _cfg = self.method, self.ddpg, self.cfg
+        method, ddpg = self.method, self.ddpg
         critic_trains_encoder = self.critic_trains_encoder(reward_free)
 
         def step(carry, key):
