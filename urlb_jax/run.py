@@ -105,6 +105,26 @@ def _next_chunk_misses(deadline: float | None, last_chunk_s: float) -> bool:
     after `deadline` (a time.monotonic() instant)."""
     return deadline is not None and time.monotonic() + last_chunk_s > deadline
 
+def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int, chunk_started: float,
+               deadline: float | None, progress: dict) -> bool:
+    """After `done` of `total` chunks (or blocks): checkpoints when one is due, or when the next chunk would
+    miss `deadline` (so the stop that follows can resume there). Returns that out-of-time verdict."""
+    out_of_time = done < total and _next_chunk_misses(deadline, time.monotonic() - chunk_started)
+    if cfg.checkpoint_every_chunks and (done % cfg.checkpoint_every_chunks == 0 or out_of_time):
+        distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls), progress)  # distributed
+    return out_of_time
+
+
+def _stop_early(bar, done_here: int, stop_after: int | None, out_of_time: bool, phase: str, frames: int) -> bool:
+    """True to end the loop now (`stop_after` chunks run in this process: a simulated kill, for resume tests);
+    raises TimeLimitReached (after closing the bar) when out of time."""
+    if stop_after is not None and done_here >= stop_after:
+        return True
+    if out_of_time:
+        bar.close()
+        raise TimeLimitReached(phase, frames)
+    return False
+
 
 def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
                  stop_after_chunks: int | None = None, deadline: float | None = None) -> dict[int, Snapshot]:
@@ -146,18 +166,13 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
             snapshots[frames] = snap
             distributed.save_snapshot(layout, directory, frames, snap, cfg)
         _write_rows(layout.file(directory / "pretrain_metrics.csv"), rows)
-        out_of_time = c + 1 < n_chunks and _next_chunk_misses(deadline, time.monotonic() - t_chunk)
-        if cfg.checkpoint_every_chunks and ((c + 1) % cfg.checkpoint_every_chunks == 0 or out_of_time):
-            distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls),  # distributed
-                                        {"next_chunk": c + 1, "rows": rows})
+        out_of_time = _end_chunk(cfg, layout, ckpt_dir, ls, c + 1, n_chunks, t_chunk, deadline,
+                                 {"next_chunk": c + 1, "rows": rows})
         bar.update(cfg.pretrain_chunk_frames)
         bar.set_postfix(fps=f"{(c + 1 - start) * cfg.pretrain_chunk_frames * cfg.num_seeds / (time.perf_counter() - t0):.0f}",
                         intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
-        if stop_after_chunks is not None and c + 1 - start >= stop_after_chunks:
+        if _stop_early(bar, c + 1 - start, stop_after_chunks, out_of_time, "pre-training", frames):
             break
-        if out_of_time:
-            bar.close()
-            raise TimeLimitReached("pre-training", frames)
     bar.close()
     distributed.finish(layout, directory)  # distributed: process 0 merges per-process tables
     return snapshots
@@ -229,19 +244,13 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                                           enumerate(_metric_rows(metrics, seed_ids, frame=frame))])
         _write_rows(layout.file(out / "results.csv"), results)  # distributed: per-process files
         _write_rows(layout.file(out / "metrics.csv"), metric_rows)
-        out_of_time = b + 1 < n_blocks and _next_chunk_misses(deadline, time.monotonic() - t_block)
-        if cfg.checkpoint_every_chunks and ((b + 1) % cfg.checkpoint_every_chunks == 0 or out_of_time):
-            distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls),  # distributed
-                                        {"next_block": b + 1, "results": results,
-                                         "metrics": metric_rows})
+        out_of_time = _end_chunk(cfg, layout, ckpt_dir, ls, b + 1, n_blocks, t_block, deadline,
+                                 {"next_block": b + 1, "results": results, "metrics": metric_rows})
         bar.update(cfg.eval_every_frames)
         bar.set_postfix(fps=f"{(b + 1 - start) * cfg.eval_every_frames * len(seeds) / (time.perf_counter() - t0):.0f}",
                         eval=f"{float(np.mean(returns)):.1f}")
-        if stop_after_blocks is not None and b + 1 - start >= stop_after_blocks:
+        if _stop_early(bar, b + 1 - start, stop_after_blocks, out_of_time, f"fine-tuning {snapshot_frames}", frame):
             break
-        if out_of_time:
-            bar.close()
-            raise TimeLimitReached(f"fine-tuning {snapshot_frames}", frame)
     bar.close()
     _write_rows(layout.file(out / "results.csv"), results)
     distributed.finish(layout, out)  # distributed: process 0 merges results.p<k>.csv
