@@ -105,6 +105,7 @@ def _next_chunk_misses(deadline: float | None, last_chunk_s: float) -> bool:
     after `deadline` (a time.monotonic() instant)."""
     return deadline is not None and time.monotonic() + last_chunk_s > deadline
 
+
 def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int, chunk_started: float,
                deadline: float | None, progress: dict) -> bool:
     """After `done` of `total` chunks (or blocks): checkpoints when one is due, or when the next chunk would
