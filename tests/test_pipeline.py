@@ -118,6 +118,21 @@ def test_missing_or_mismatched_snapshot_is_a_clear_error(smoke):
         checkpoint.load_snapshot(root / "nowhere", 4000, _snapshot_like(cfg), cfg)
 
 
+def test_finetune_over_another_runs_results_is_refused(smoke):
+    """Fine-tuning the same snapshot on another task into the same --out would overwrite the first run's
+    results (and could resume its checkpoint into this one): refused before any work, naming the difference."""
+    cfg, root, _ = smoke
+    d = checkpoint.run_dir(root, cfg) / "finetune_4000"
+    before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
+    other_task = dataclasses.replace(cfg, finetune_tasks=("walk",))
+    with pytest.raises(ValueError, match=r"tasks: \('stand',\) there, \('walk',\) now.*rename that folder"):
+        run.run_finetune(other_task, str(root), 4000, progress=False)
+    assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before
+    # Settings of the pre-training alone do not count: a later finetune.py call with another schedule resumes.
+    run._refuse_other_finetune(d, dataclasses.replace(cfg, pretrain_frames=8000, snapshots=(4000, 8000),
+                                                      checkpoint_every_chunks=0))
+
+
 def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
     cfg, root, _ = smoke
     like = _snapshot_like(cfg)

@@ -7,6 +7,7 @@ columns RESULT_COLUMNS.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import functools
 import io
 import time
@@ -79,6 +80,33 @@ def _restore(cfg: PipelineConfig, layout, ckpt_dir, state_shapes) -> tuple[Any, 
         return None
     ls, progress = restored
     return layout.from_local(ls), progress  # distributed
+
+
+# Fields that do not change what a fine-tune run computes (pre-training's schedule and bookkeeping), and two
+# compared by their resolved value (() = the domain's four tasks; None = auto).
+_PRETRAIN_ONLY_FIELDS = ("pretrain_frames", "pretrain_chunk_frames", "snapshots", "finetune_snapshots",
+                         "checkpoint_every_chunks")
+_RESOLVED_FIELDS = {"finetune_tasks": "tasks", "sample_running_episodes": "samples_running_episodes"}
+
+
+def _refuse_other_finetune(out: Path, cfg: PipelineConfig) -> None:
+    """Raises if `out` already holds a fine-tune run made with other settings (another task, say): writing
+    here would overwrite its results and could resume its checkpoint into this run. The same settings
+    pass (a resume, or the same command sent again)."""
+    if not (out / "config.json").exists():
+        return
+    saved = checkpoint.read_config(out)
+    diffs = []
+    for f in dataclasses.fields(cfg):
+        if f.name in _PRETRAIN_ONLY_FIELDS:
+            continue
+        name = _RESOLVED_FIELDS.get(f.name, f.name)
+        if getattr(saved, name) != getattr(cfg, name):
+            diffs.append(f"{name}: {getattr(saved, name)!r} there, {getattr(cfg, name)!r} now")
+    if diffs:
+        raise ValueError(f"{out} holds a fine-tune run with other settings ({'; '.join(diffs)}); "
+                         "rename that folder first to keep it (the snapshot stays where it is), or fine-tune all the "
+                         "tasks in one call")
 
 
 class TimeLimitReached(Exception):
@@ -186,9 +214,10 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     scratch, the random-init baseline). The snapshot comes from memory or, if None, from disk.
     Returns and writes the result rows (RESULT_COLUMNS). `deadline`: as in run_pretrain (the results so
     far are written before TimeLimitReached)."""
+    directory = checkpoint.run_dir(out_root, cfg)
+    _refuse_other_finetune(directory / f"finetune_{snapshot_frames}", cfg)  # before any compile
     fns = compiled(cfg)
     pipe = fns.pipe
-    directory = checkpoint.run_dir(out_root, cfg)
     tasks = cfg.tasks
     seeds = np.repeat(np.arange(cfg.num_seeds), len(tasks))  # learner i = (seed, task) pair
     task_ids = jnp.asarray(np.tile(pipe.task_ids, cfg.num_seeds), jnp.int32)
