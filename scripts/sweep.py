@@ -34,10 +34,11 @@ DOMAINS = ("walker", "quadruped", "jaco")
 
 
 def finetune_finished(cfg, out_root, snapshot_frames: int) -> bool:
-    """True when finetune_<frames>/results.csv has the final frame for every seed x task."""
+    """True when the fine-tune's results.csv (finetune_<frames>[_<tasks>]/) has the final frame for every
+    seed x task."""
     from urlb_jax import checkpoint
 
-    path = checkpoint.run_dir(out_root, cfg) / f"finetune_{snapshot_frames}" / "results.csv"
+    path = checkpoint.run_dir(out_root, cfg) / checkpoint.finetune_name(cfg, snapshot_frames) / "results.csv"
     if not path.exists():
         return False
     with open(path) as f:

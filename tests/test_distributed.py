@@ -30,6 +30,7 @@ NUM_SEEDS = 3
 # calls an init can have in flight at once (9 orthogonal-init QRs for the smoke agent).
 INTRA_OP_THREADS = 16
 STAGES = ("killed", "resumed", "done")  # the two-process run's launches (_multi_process_stage)
+FT_4000 = "finetune_4000_stand"  # the smoke config's fine-tune folder (checkpoint.finetune_name)
 
 
 def _cfg():
@@ -149,8 +150,8 @@ def test_sharded_run_equals_single_device(runs):
     (1 learner per device here, 3 on one device), as tests/test_pipeline.py notes for seed-in-batch."""
     cfg, dirs, logs = runs
     assert "3 learners on 4 cpu device(s)" in logs[0] and "1 phantom learner" in logs[0]
-    single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
-    sharded = _read_csv(dirs["sharded"] / "finetune_4000" / "results.csv")
+    single = _read_csv(dirs["single"] / FT_4000 / "results.csv")
+    sharded = _read_csv(dirs["sharded"] / FT_4000 / "results.csv")
     assert len(single) == 3 * NUM_SEEDS * len(cfg.tasks)  # frames 0, 2000, 4000; phantoms dropped
     assert [_row_key(r) for r in sharded] == [_row_key(r) for r in single]
     assert all(np.isfinite(float(r["episode_reward"])) for r in sharded)
@@ -175,12 +176,12 @@ def test_sharded_run_equals_single_device(runs):
 def test_two_processes_write_their_own_rows_and_merge(runs):
     cfg, dirs, _ = runs
     d = dirs["multi"]
-    ft = d / "finetune_4000"
+    ft = d / FT_4000
     parts = [_read_csv(ft / f"results.p{k}.csv") for k in range(2)]
     # 3 seeds padded to 4 over 2 processes: process 0 holds seeds 1, 2; process 1 seed 3 (+ a phantom)
     assert {r["seed"] for r in parts[0]} == {"1", "2"} and {r["seed"] for r in parts[1]} == {"3"}
     merged = _read_csv(ft / "results.csv")
-    single = _read_csv(dirs["single"] / "finetune_4000" / "results.csv")
+    single = _read_csv(dirs["single"] / FT_4000 / "results.csv")
     assert sorted(map(_row_key, merged)) == sorted(map(_row_key, single))  # (values: see the sharded test)
     assert sorted(map(_row_key, merged)) == sorted(map(_row_key, parts[0] + parts[1]))
     assert len(_read_csv(d / "pretrain_metrics.csv")) == 2 * NUM_SEEDS
@@ -199,12 +200,12 @@ def test_two_processes_resume_from_their_checkpoints(runs):
     for k in range(2):
         assert f"[test killed] checkpoint pretrain.p{k}: None" in text  # a fresh start
         assert f"[test resumed] checkpoint pretrain.p{k}: 1" in text
-        assert f"[test resumed] checkpoint finetune_4000.p{k}: None" in text
+        assert f"[test resumed] checkpoint {FT_4000}.p{k}: None" in text
         assert f"[test done] checkpoint pretrain.p{k}: 2" in text  # pre-training is complete
-        assert f"[test done] checkpoint finetune_4000.p{k}: 1" in text
+        assert f"[test done] checkpoint {FT_4000}.p{k}: 1" in text
     ckpts = dirs["multi"] / "checkpoints"
     assert sorted(p.name for p in ckpts.iterdir() if not p.name.startswith(".")) == [
-        "finetune_4000.p0", "finetune_4000.p1", "pretrain.p0", "pretrain.p1"]
+        f"{FT_4000}.p0", f"{FT_4000}.p1", "pretrain.p0", "pretrain.p1"]
     for k in range(2):  # each save keeps the part it replaced (chunk 1's, here)
         prev = json.loads((ckpts / f".prev-pretrain.p{k}" / "progress.json").read_text())
         assert prev["progress"]["next_chunk"] == 1
@@ -238,7 +239,7 @@ def test_sweep_skips_finished_runs_and_resumes_the_rest(runs, tmp_path, monkeypa
             last = c.finetune_frames if (c.method, f) != ("rnd", 4000) else 2000
             rows = [{"task": t, "seed": c.seed + s, "frame": fr, "episode_reward": 1.0}
                     for fr in (0, 2000, last) for t in c.tasks for s in range(c.num_seeds)]
-            path = d / f"finetune_{f}" / "results.csv"
+            path = d / checkpoint.finetune_name(c, f) / "results.csv"
             path.parent.mkdir(parents=True)
             with open(path, "w") as fh:
                 w = csv.DictWriter(fh, fieldnames=list(rows[0]))

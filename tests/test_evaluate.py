@@ -216,6 +216,21 @@ def test_load_and_final_scores(results_dir):
     assert len(cells) == 4 * 2 and np.all(cells["n"] == 3)
 
 
+def test_an_evaluation_in_two_folders_is_refused(results_dir, tmp_path):
+    """The same seed, task, budget and frame in two results.csv (a task fine-tuned twice, in two folders)
+    would be counted twice: refused, naming both files."""
+    import shutil
+
+    first = sorted(results_dir.rglob("results.csv"))[0]
+    copy = tmp_path / "both" / "again" / "results.csv"
+    shutil.copytree(results_dir, tmp_path / "both" / "runs")
+    copy.parent.mkdir(parents=True)
+    shutil.copy(first, copy)
+    with pytest.raises(ValueError, match=r"'seed': 0.*is in both ") as err:
+        ev.load_results(tmp_path / "both")
+    assert str(copy) in str(err.value) and str(tmp_path / "both" / "runs") in str(err.value)
+
+
 def test_report_writes_every_table_and_plot(results_dir, tmp_path):
     out = tmp_path / "report"
     paper = REPO.parent / "shared" / "reference" / "paper_scores_states.csv"

@@ -56,7 +56,7 @@ def test_smoke_pipeline_writes_snapshots_and_results(smoke):
     d = checkpoint.run_dir(root, cfg)
     assert checkpoint.available_snapshots(d) == [2000, 4000]
     assert checkpoint.read_config(d) == cfg
-    results = _read_csv(d / "finetune_4000" / "results.csv")
+    results = _read_csv(d / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     assert set(results[0]) == set(run.RESULT_COLUMNS)
     frames = sorted({int(r["frame"]) for r in results})
     assert frames == [0, 2000, 4000]  # eval at step 0 and every eval_every_frames
@@ -76,14 +76,14 @@ def test_smoke_pipeline_writes_snapshots_and_results(smoke):
 def test_finetune_from_saved_snapshot_in_new_process(smoke):
     cfg, root, rows = smoke
     d = checkpoint.run_dir(root, cfg)
-    before = _read_csv(d / "finetune_4000" / "results.csv")
+    before = _read_csv(d / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     out = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "finetune.py"), "--preset", "smoke", "--snapshot", "4000",
          "--out", str(root), "--no-progress", "--checkpoint-every-chunks", "0"],
         capture_output=True, text=True, env=env, timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
-    after = _read_csv(d / "finetune_4000" / "results.csv")
+    after = _read_csv(d / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     # same snapshot, same keys: the new process reproduces the in-process fine-tune
     got = [float(r["episode_reward"]) for r in after]
     want = [float(r["episode_reward"]) for r in before]
@@ -95,14 +95,14 @@ def test_finished_run_sent_again_in_new_process_restores_and_ends(smoke):
     both phases' last checkpoints, runs nothing and ends with the same results."""
     cfg, root, _ = smoke
     d = checkpoint.run_dir(root, cfg)
-    before = _read_csv(d / "finetune_4000" / "results.csv")
+    before = _read_csv(d / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     out = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "pretrain.py"), "--preset", "smoke", "--out", str(root),
          "--no-progress", "--checkpoint-every-chunks", str(cfg.checkpoint_every_chunks)],
         capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
-    after = _read_csv(d / "finetune_4000" / "results.csv")
+    after = _read_csv(d / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     assert [r["episode_reward"] for r in after] == [r["episode_reward"] for r in before]
 
 
@@ -118,15 +118,29 @@ def test_missing_or_mismatched_snapshot_is_a_clear_error(smoke):
         checkpoint.load_snapshot(root / "nowhere", 4000, _snapshot_like(cfg), cfg)
 
 
+def test_finetune_folder_is_named_by_its_tasks_when_not_all_four():
+    """Separate fine-tunes of one snapshot on different tasks (URLB runs one process per task) land in
+    different folders of the same --out; the domain's four tasks keep the plain name."""
+    cfg = config.smoke()
+    assert checkpoint.finetune_name(cfg, 4000) == "finetune_4000_stand"
+    assert checkpoint.finetune_name(dataclasses.replace(cfg, finetune_tasks=("run", "flip")), 0) == "finetune_0_run-flip"
+    assert checkpoint.finetune_name(dataclasses.replace(cfg, finetune_tasks=()), 4000) == "finetune_4000"
+    all_four = dataclasses.replace(cfg, finetune_tasks=("stand", "walk", "run", "flip"))
+    assert checkpoint.finetune_name(all_four, 4000) == "finetune_4000"
+    jaco = dataclasses.replace(cfg, domain="jaco", finetune_tasks=("reach_top_left",))
+    assert checkpoint.finetune_name(jaco, 0) == "finetune_0_reach_top_left"
+
+
 def test_finetune_over_another_runs_results_is_refused(smoke):
-    """Fine-tuning the same snapshot on another task into the same --out would overwrite the first run's
-    results (and could resume its checkpoint into this one): refused before any work, naming the difference."""
+    """Fine-tuning the same snapshot on the same tasks with other settings (another budget, say) into the same
+    --out would overwrite the first run's results (and could resume its checkpoint into this one): refused
+    before any work, naming the difference."""
     cfg, root, _ = smoke
-    d = checkpoint.run_dir(root, cfg) / "finetune_4000"
+    d = checkpoint.run_dir(root, cfg) / checkpoint.finetune_name(cfg, 4000)
     before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
-    other_task = dataclasses.replace(cfg, finetune_tasks=("walk",))
-    with pytest.raises(ValueError, match=r"tasks: \('stand',\) there, \('walk',\) now.*rename that folder"):
-        run.run_finetune(other_task, str(root), 4000, progress=False)
+    longer = dataclasses.replace(cfg, finetune_frames=8000)
+    with pytest.raises(ValueError, match=r"finetune_frames: 4000 there, 8000 now.*rename that folder"):
+        run.run_finetune(longer, str(root), 4000, progress=False)
     assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before
     # Settings of the pre-training alone do not count: a later finetune.py call with another schedule resumes.
     run._refuse_other_finetune(d, dataclasses.replace(cfg, pretrain_frames=8000, snapshots=(4000, 8000),
@@ -147,7 +161,7 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
     rows_a = run.run_finetune(cfg, str(tmp_path), 4000, progress=False, stop_after_blocks=1)
     assert max(r["frame"] for r in rows_a) == 2000
     rows_b = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
-    ref = _read_csv(checkpoint.run_dir(root, cfg) / "finetune_4000" / "results.csv")
+    ref = _read_csv(checkpoint.run_dir(root, cfg) / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     np.testing.assert_allclose([r["episode_reward"] for r in rows_b],
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
@@ -172,10 +186,10 @@ def test_time_limit_stops_at_a_checkpoint_and_resumes(smoke, tmp_path, monkeypat
     run.run_pretrain(every5, str(tmp_path), progress=False, deadline=time.monotonic() + 3600)
     with pytest.raises(run.TimeLimitReached, match="fine-tuning 4000 stopped at 2000") as stop:
         run.run_finetune(every5, str(tmp_path), 4000, progress=False, deadline=now)
-    d = checkpoint.run_dir(tmp_path, cfg) / "finetune_4000"
+    d = checkpoint.run_dir(tmp_path, cfg) / checkpoint.finetune_name(cfg, 4000)
     assert {r["frame"] for r in _read_csv(d / "results.csv")} == {"0", "2000"}  # written before stopping
     rows = run.run_finetune(every5, str(tmp_path), 4000, progress=False)
-    ref = _read_csv(checkpoint.run_dir(root, cfg) / "finetune_4000" / "results.csv")
+    ref = _read_csv(checkpoint.run_dir(root, cfg) / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     np.testing.assert_allclose([r["episode_reward"] for r in rows],
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
     # Without checkpoints there is nothing to resume from: refused before any work.

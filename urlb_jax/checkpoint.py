@@ -4,7 +4,8 @@ Layout of a run directory (`run_dir(cfg)`):
     config.json                      the PipelineConfig that produced everything below
     snapshots/<frames>/              pre-trained agent + method state, all seeds stacked on axis 0
     checkpoints/pretrain/            the whole learner state (replay included) + progress, for resume
-    checkpoints/finetune_<snap>/     the same for a fine-tune
+    finetune_<snap>[_<tasks>]/       a fine-tune's results.csv, metrics.csv and config.json (`finetune_name`)
+    checkpoints/finetune_<snap>[_<tasks>]/  the same as checkpoints/pretrain/ for that fine-tune
 Writes are atomic: orbax writes into a temporary directory and renames it when complete, and json files
 go through a temporary file and os.replace, so a killed run never leaves a half-written snapshot
 (an older version is moved aside to .old-<name> until the new one is in place; loads fall back to it).
@@ -22,12 +23,21 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from envs.registry import DOMAINS
 from urlb_jax.config import PipelineConfig, check_snapshot_compatible, config_from_json
 
 
 def run_dir(root: str | os.PathLike, cfg: PipelineConfig) -> Path:
     """URLB's snapshot layout: <root>/<obs_type>/<domain>/<method>."""
     return Path(root) / cfg.obs_type / cfg.domain / cfg.method
+
+
+def finetune_name(cfg: PipelineConfig, snapshot_frames: int) -> str:
+    """The folder of one fine-tune of a run: `finetune_<snapshot frames>` for the domain's four tasks (the
+    default), `finetune_<snapshot frames>_<task>-<task>...` for a subset, so that separate calls per task
+    (URLB runs one process per task) can share one --out without overwriting each other's results."""
+    name = f"finetune_{snapshot_frames}"
+    return name if cfg.tasks == DOMAINS[cfg.domain] else f"{name}_{'-'.join(cfg.tasks)}"
 
 
 def write_text_atomic(path: Path, text: str) -> None:

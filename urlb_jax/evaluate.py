@@ -71,12 +71,15 @@ def load_results(path: str | Path) -> np.ndarray:
     Returns:
         A structured array of dtype `RESULT_DTYPE`, one row per evaluation. Extra columns are
         ignored.
+
+    Raises ValueError when one evaluation (run key and frame) appears twice, e.g. the same seed fine-tuned
+    on the same task in two folders: counted twice it would shrink the error bars.
     """
     path = Path(path)
     files = [path] if path.is_file() else sorted(path.rglob("results.csv"))
     if not files:
         raise FileNotFoundError(f"no results.csv under {path}")
-    rows = []
+    rows, first_file = [], {}
     for f in files:
         with open(f, newline="") as fh:
             reader = csv.DictReader(fh)
@@ -96,6 +99,13 @@ def load_results(path: str | Path) -> np.ndarray:
                         float(r["episode_reward"]),
                     )
                 )
+                key = rows[-1][:-1]  # RUN_KEY + frame
+                if key in first_file:
+                    raise ValueError(
+                        f"the evaluation {dict(zip(RUN_KEY + ('frame',), key, strict=True))} is in both "
+                        f"{first_file[key]} and {f}: keep one of the runs (move the other out of {path})"
+                    )
+                first_file[key] = f
     return np.array(rows, dtype=RESULT_DTYPE)
 
 

@@ -90,9 +90,10 @@ _RESOLVED_FIELDS = {"finetune_tasks": "tasks", "sample_running_episodes": "sampl
 
 
 def _refuse_other_finetune(out: Path, cfg: PipelineConfig) -> None:
-    """Raises if `out` already holds a fine-tune run made with other settings (another task, say): writing
-    here would overwrite its results and could resume its checkpoint into this run. The same settings
-    pass (a resume, or the same command sent again)."""
+    """Raises if `out` already holds a fine-tune run made with other settings (another budget, say; other
+    tasks get their own folder, `checkpoint.finetune_name`): writing here would overwrite its results and
+    could resume its checkpoint into this run. The same settings pass (a resume, or the same command sent
+    again)."""
     if not (out / "config.json").exists():
         return
     saved = checkpoint.read_config(out)
@@ -105,8 +106,7 @@ def _refuse_other_finetune(out: Path, cfg: PipelineConfig) -> None:
             diffs.append(f"{name}: {getattr(saved, name)!r} there, {getattr(cfg, name)!r} now")
     if diffs:
         raise ValueError(f"{out} holds a fine-tune run with other settings ({'; '.join(diffs)}); "
-                         "rename that folder first to keep it (the snapshot stays where it is), or fine-tune all the "
-                         "tasks in one call")
+                         "rename that folder first to keep it (the snapshot stays where it is)")
 
 
 class TimeLimitReached(Exception):
@@ -215,7 +215,8 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     Returns and writes the result rows (RESULT_COLUMNS). `deadline`: as in run_pretrain (the results so
     far are written before TimeLimitReached)."""
     directory = checkpoint.run_dir(out_root, cfg)
-    _refuse_other_finetune(directory / f"finetune_{snapshot_frames}", cfg)  # before any compile
+    name = checkpoint.finetune_name(cfg, snapshot_frames)  # finetune_<frames>[_<tasks>]
+    _refuse_other_finetune(directory / name, cfg)  # before any compile
     fns = compiled(cfg)
     pipe = fns.pipe
     tasks = cfg.tasks
@@ -246,9 +247,9 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
         return layout.local_rows([dict(fixed, task=task_names[i], seed=seed_ids[i], frame=frame,
                                        episode_reward=float(r[i])) for i in range(len(r))])
 
-    out = directory / f"finetune_{snapshot_frames}"
+    out = directory / name
     checkpoint.write_config(out, cfg)
-    ckpt_dir = layout.file(directory / "checkpoints" / f"finetune_{snapshot_frames}")  # distributed
+    ckpt_dir = layout.file(directory / "checkpoints" / name)  # distributed
     n_blocks = cfg.finetune_frames // cfg.eval_every_frames
     block_fn = fns.finetune_block
     start, results, metric_rows = 0, [], []
