@@ -53,6 +53,9 @@ class Method(NamedTuple):
     sample_skill: Callable[[PRNGKey], Array] = no_skill
     skill_every: int = 0  # pre-training resample period in agent steps (DIAYN 50, APS 5); 0: per episode
     finetune_skill_every: int = 0  # same in fine-tuning (DIAYN keeps 50: a URLB quirk)
+    # Fine-tuning tries each one-hot skill for an episode, then keeps the best (urlb_jax/skill_trials.py):
+    # the fix of DIAYN's and SMM's random fine-tuning skills. Needs finetune_skill_every = 0.
+    finetune_best_skill: bool = False
     critic_dim: int = 1  # APS: sf_dim; the critic outputs psi and Q = <psi, skill>
     transfer_full_critic: bool = False  # ProtoRL's init_from copies the whole critic, others the trunk
     # APS fine-tuning: (mstate, obs [N, D], extrinsic reward [N], key) -> skill; None for other methods.

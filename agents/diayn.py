@@ -24,8 +24,8 @@ class DIAYNConfig:
     diayn_scale: float = 1.0
     hidden_dim: int = 1024
     lr: float = 1e-4
-    # URLB quirk: fine-tuning keeps resampling random skills every 50 steps (no skill is selected). The fix
-    # (pick one skill, e.g. the best on the task, and keep it) is not implemented: False raises.
+    # URLB quirk: fine-tuning keeps resampling random skills every 50 steps (no skill is selected). False is
+    # the fix: each skill is tried for one episode, then the best on the task is kept (urlb_jax/skill_trials.py).
     finetune_random_skills: bool = True
 
 
@@ -43,9 +43,6 @@ def one_hot_skill(key: PRNGKey, skill_dim: int) -> Array:
 def make(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(DIAYNConfig, hparams)
-    if not cfg.finetune_random_skills:
-        raise NotImplementedError("finetune_random_skills=False (choosing a skill for fine-tuning) is not "
-                                  "implemented; URLB resamples random skills every 50 steps")
     disc = MLP((cfg.hidden_dim, cfg.hidden_dim, cfg.skill_dim))  # skill_pred_net
     opt = optax.adam(cfg.lr)
 
@@ -77,4 +74,5 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
                   skill_dim=cfg.skill_dim,
                   sample_skill=lambda key: one_hot_skill(key, cfg.skill_dim),
                   skill_every=cfg.update_skill_every_step,
-                  finetune_skill_every=cfg.update_skill_every_step)
+                  finetune_skill_every=cfg.update_skill_every_step if cfg.finetune_random_skills else 0,
+                  finetune_best_skill=not cfg.finetune_random_skills)

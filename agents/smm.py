@@ -39,8 +39,8 @@ class SMMConfig:
     # URLB quirk: the code adds +CE = -log d(z|s); True uses the paper's +log d(z|s).
     paper_disc_sign: bool = False
     # URLB quirk: update_meta's best-z routine is inverted and never reached, so z is a uniform one-hot per
-    # episode in both phases. The fix (fine-tuning tries each z for an episode, then keeps the best) is not
-    # implemented: False raises.
+    # episode in both phases. False is the fix: fine-tuning tries each z for an episode, then keeps the best
+    # (urlb_jax/skill_trials.py).
     random_z_per_episode: bool = True
 
 
@@ -76,9 +76,6 @@ class SMMState(NamedTuple):
 def make(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(SMMConfig, hparams)
-    if not cfg.random_z_per_episode:
-        raise NotImplementedError("random_z_per_episode=False (keeping the best z in fine-tuning) is not "
-                                  "implemented; URLB draws a random z at every episode start")
     vae = VAE(obs_dim + cfg.z_dim, cfg.vae_hidden_dim, cfg.code_dim)
     disc = MLP((cfg.hidden_dim, cfg.hidden_dim, cfg.z_dim))  # z_pred_net
     vae_opt, disc_opt = optax.adam(cfg.vae_lr), optax.adam(cfg.sp_lr)
@@ -132,4 +129,5 @@ def make(obs_dim: int, action_dim: int, **hparams) -> Method:
 
     return Method(name="smm", init=init, update=update, reward=reward, encoder_loss=encoder_loss,
                   skill_dim=cfg.z_dim,
-                  sample_skill=lambda key: one_hot_skill(key, cfg.z_dim))
+                  sample_skill=lambda key: one_hot_skill(key, cfg.z_dim),
+                  finetune_best_skill=not cfg.random_z_per_episode)

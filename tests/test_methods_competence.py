@@ -272,13 +272,3 @@ def test_skills(name, dim, every, ft_every):
 def test_unknown_hparam(name):
     with pytest.raises(ValueError, match="valid"):
         make_method(name, D, A, not_a_param=1)
-
-
-def test_diayn_finetune_skill_fix_not_implemented():
-    with pytest.raises(NotImplementedError):
-        make_method("diayn", D, A, finetune_random_skills=False)
-
-
-def test_smm_best_z_fix_not_implemented():
-    with pytest.raises(NotImplementedError, match="random z"):
-        make_method("smm", D, A, random_z_per_episode=False)

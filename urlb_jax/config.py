@@ -136,11 +136,21 @@ def config_from_json(text: str) -> PipelineConfig:
 SNAPSHOT_KEYS = ("domain", "method", "obs_type", "num_seeds", "method_hparams", "action_repeat")
 
 
+# Method flags that act in fine-tuning only (the quirk fixes of skill handling and APS's transfer), so one
+# snapshot can be fine-tuned with either value.
+FINETUNE_ONLY_HPARAMS = frozenset({"finetune_random_skills", "random_z_per_episode", "transfer_sf", "reversed_lstsq"})
+
+
+def _pretrain_hparams(cfg: PipelineConfig) -> tuple:
+    return tuple(kv for kv in cfg.method_hparams if kv[0] not in FINETUNE_ONLY_HPARAMS)
+
+
 def check_snapshot_compatible(saved: PipelineConfig, cfg: PipelineConfig) -> None:
+    get = lambda c, k: _pretrain_hparams(c) if k == "method_hparams" else getattr(c, k)  # noqa: E731
     diffs = [
-        f"{k}: snapshot has {getattr(saved, k)!r}, config has {getattr(cfg, k)!r}"
+        f"{k}: snapshot has {get(saved, k)!r}, config has {get(cfg, k)!r}"
         for k in SNAPSHOT_KEYS
-        if getattr(saved, k) != getattr(cfg, k)
+        if get(saved, k) != get(cfg, k)
     ]
     for k in ("hidden_dim", "feature_dim"):
         if getattr(saved.ddpg, k) != getattr(cfg.ddpg, k):

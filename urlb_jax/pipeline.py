@@ -21,7 +21,7 @@ from agents import encoder as encoder_lib
 from agents.base import METHODS, EncoderView, Method, make_method
 from envs import registry
 from envs.base import EnvState
-from urlb_jax import replay
+from urlb_jax import replay, skill_trials
 from urlb_jax.config import PipelineConfig
 from urlb_jax.types import Array
 
@@ -37,6 +37,8 @@ class LearnerState:
     skill: Array  # [E, skill_dim] the skill (URLB "meta") each env acts with
     fixed_skill: Array  # [skill_dim] APS fine-tuning: the regressed task, once solved
     use_fixed_skill: Array  # [] bool
+    # Fine-tuning with method.finetune_best_skill: returns of each skill's trial episodes (skill_trials.py).
+    skill_trials: skill_trials.SkillTrials
     episode_return: Array  # [E] return of the episode in progress
     last_return: Array  # [E] return of the last finished episode
     key: Array
@@ -81,14 +83,22 @@ class Pipeline:
         fresh = jax.vmap(self.method.sample_skill)(jax.random.split(key, n))
         return jnp.where(use_fixed, jnp.broadcast_to(ls_fixed, fresh.shape), fresh)
 
-    def _start_episodes(self, buffer, key, task_id, fixed, use_fixed):
+    def _trials_skills(self, reward_free: bool) -> bool:
+        """Whether this phase's episodes try skills one by one to keep the best (skill_trials.py)."""
+        return not reward_free and self.method.finetune_best_skill
+
+    def _start_episodes(self, buffer, key, task_id, fixed, use_fixed, trials, trial_mode: bool):
         k_env, k_skill = jax.random.split(key)
         env_state = jax.vmap(self.env.reset)(
             jax.random.split(k_env, self.E), jnp.full((self.E,), task_id, jnp.int32))
-        skill = self._skills(fixed, use_fixed, k_skill, self.E)
+        if trial_mode:  # untried skills until all have had an episode, then the best (fixed)
+            fresh = skill_trials.choose(k_skill, trials, self.E)
+            skill = jnp.where(use_fixed, jnp.broadcast_to(fixed, fresh.shape), fresh)
+        else:
+            skill = self._skills(fixed, use_fixed, k_skill, self.E)
         return replay.begin_episodes(buffer, env_state.obs, skill), env_state, skill
 
-    def _init_learner(self, agent, mstate, key, task_id, frames):
+    def _init_learner(self, agent, mstate, key, task_id, frames, reward_free: bool):
         buffer = replay.init(
             self.cfg.replay_slots(self.L, frames), self.L, self.env.observation_shape,
             self.env.action_size, self.skill_dim, self.E,
@@ -97,11 +107,13 @@ class Pipeline:
             frame_stack=self.env.frame_stack if self.pixels else 1,
         )
         fixed = jnp.zeros((self.skill_dim,), jnp.float32)
+        trials = skill_trials.init(self.skill_dim)
         key, k_start = jax.random.split(key)
-        buffer, env_state, skill = self._start_episodes(buffer, k_start, task_id, fixed, False)
+        buffer, env_state, skill = self._start_episodes(
+            buffer, k_start, task_id, fixed, False, trials, self._trials_skills(reward_free))
         zeros = jnp.zeros((self.E,), jnp.float32)
         return LearnerState(agent, mstate, buffer, env_state, skill, fixed, jnp.zeros((), bool),
-                            zeros, zeros, key)
+                            trials, zeros, zeros, key)
 
     def critic_trains_encoder(self, reward_free: bool) -> bool:
         """SPEC §4.6: the DrQ-v2 baseline (method none) trains the encoder through the critic; unsupervised
@@ -246,16 +258,24 @@ class Pipeline:
                                      env_state.discount, skill)
             ep_ret = ls.episode_return + env_state.reward
 
-            def end_episode(args):
-                buffer, env_state, skill, ep_ret, last = args
-                buffer = replay.end_episodes(buffer)
-                buffer, env_state, skill = self._start_episodes(
-                    buffer, k_start, env_state.task_id[0], ls.fixed_skill, ls.use_fixed_skill)
-                return buffer, env_state, skill, jnp.zeros_like(ep_ret), ep_ret
+            trial_mode = self._trials_skills(reward_free)
 
-            buffer, env_state, skill, ep_ret, last = jax.lax.cond(
+            def end_episode(args):
+                buffer, env_state, skill, ep_ret, last, fixed, use_fixed, trials = args
+                buffer = replay.end_episodes(buffer)
+                if trial_mode:  # score the finished trials; once all skills have one, keep the best
+                    trials = skill_trials.record(trials, jnp.where(use_fixed, 0.0, skill), ep_ret)
+                    newly = skill_trials.all_tried(trials) & ~use_fixed
+                    fixed = jnp.where(newly, skill_trials.best(trials), fixed)
+                    use_fixed = use_fixed | newly
+                buffer, env_state, skill = self._start_episodes(
+                    buffer, k_start, env_state.task_id[0], fixed, use_fixed, trials, trial_mode)
+                return buffer, env_state, skill, jnp.zeros_like(ep_ret), ep_ret, fixed, use_fixed, trials
+
+            buffer, env_state, skill, ep_ret, last, fixed, use_fixed, trials = jax.lax.cond(
                 pos == L - 1, end_episode, lambda a: a,
-                (buffer, env_state, skill, ep_ret, ls.last_return))
+                (buffer, env_state, skill, ep_ret, ls.last_return, ls.fixed_skill, ls.use_fixed_skill,
+                 ls.skill_trials))
 
             # Updates: URLB updates when step >= num_seed_frames // AR and step % 2 == 0. With E envs
             # that is E/2 updates per vector step; we also wait until the replay has something to sample
@@ -275,6 +295,7 @@ class Pipeline:
             metrics = dict(metrics, updated=due.astype(jnp.float32),
                            episode_return=jnp.mean(last))
             ls = ls.replace(agent=agent, method=mstate, buffer=buffer, env=env_state, skill=skill,
+                            fixed_skill=fixed, use_fixed_skill=use_fixed, skill_trials=trials,
                             episode_return=ep_ret, last_return=last)
             return ls, metrics
 
@@ -343,7 +364,7 @@ class Pipeline:
     def init_pretrain(self, key) -> LearnerState:
         k_agent, k_method, key = jax.random.split(key, 3)
         agent, mstate = self.fresh(k_agent, k_method)
-        return self._init_learner(agent, mstate, key, self.env.task_id, self.cfg.pretrain_frames)
+        return self._init_learner(agent, mstate, key, self.env.task_id, self.cfg.pretrain_frames, True)
 
     def pretrain_chunk(self, ls: LearnerState, chunk: Array):
         """Runs `pretrain_chunk_frames` frames; `chunk` is the (unbatched) chunk index."""
@@ -362,7 +383,7 @@ class Pipeline:
             agent = self.ddpg.init_from(fresh_agent, snapshot.agent,
                                         transfer_full_critic=self.method.transfer_full_critic)
             mstate = self.method.finetune_state(snapshot.method, fresh_method)
-        return self._init_learner(agent, mstate, key, task_id, self.cfg.finetune_frames)
+        return self._init_learner(agent, mstate, key, task_id, self.cfg.finetune_frames, False)
 
     def finetune_block(self, ls: LearnerState, block: Array):
         """Trains `eval_every_frames` frames with the extrinsic reward, then evaluates."""
