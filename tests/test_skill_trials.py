@@ -50,12 +50,14 @@ def test_flag_selects_best_skill_fine_tuning(name, flag, ft_every_default):
 
 def test_pipeline_tries_each_skill_for_an_episode_then_keeps_the_best():
     """Smoke walker, E = 2 envs, 4 DIAYN skills: the first two episode rounds (one per 2k-frame block) try
-    the four skills once each; then the best trial return is fixed for acting (and evaluation)."""
+    the four skills once each; then the best trial return is fixed for acting and evaluation. (The blocks run
+    without their evaluation episodes, which would double the CPU time; evaluation's skill is checked directly.)"""
     cfg = config.smoke(method="diayn", num_seeds=1,
                        method_hparams=(("hidden_dim", 32), ("skill_dim", 4), ("finetune_random_skills", False)))
     pipe = Pipeline(cfg)
-    block = jax.jit(pipe.finetune_block)
-    ls = pipe.init_finetune(None, jnp.int32(0), jax.random.key(3))
+    block = jax.jit(pipe.finetune_train)
+    # jitted as urlb_jax/run.py does (op by op, walker's reset and the inits took ~85 s on 2 CPU cores)
+    ls = jax.jit(lambda t, k: pipe.init_finetune(None, t, k))(jnp.int32(0), jax.random.key(3))
     assert pipe.L * cfg.num_envs == cfg.eval_every_frames  # one episode round per block
     tried = []
     for b in range(2):
@@ -63,7 +65,7 @@ def test_pipeline_tries_each_skill_for_an_episode_then_keeps_the_best():
         assert not bool(ls.use_fixed_skill)
         idx = list(skills.argmax(axis=1))
         assert len(set(idx)) == 2 and not set(idx) & set(tried)  # two skills not tried before
-        ls, _, _ = block(ls, jnp.int32(b))
+        ls, _ = block(ls, jnp.int32(b))
         tried += idx
         # each finished episode's return is recorded under its skill
         np.testing.assert_allclose(np.asarray(ls.skill_trials.return_sum)[idx], ls.last_return, rtol=1e-5)
@@ -73,7 +75,9 @@ def test_pipeline_tries_each_skill_for_an_episode_then_keeps_the_best():
     best = int(np.argmax(ls.skill_trials.return_sum))
     np.testing.assert_array_equal(ls.fixed_skill, np.eye(4)[best])
     np.testing.assert_array_equal(ls.skill, np.eye(4)[[best, best]])  # every env now acts with the best
-    ls, _, _ = block(ls, jnp.int32(2))
+    eval_skill = pipe._skills(ls.fixed_skill, ls.use_fixed_skill, jax.random.key(5), 1)  # as evaluate draws it
+    np.testing.assert_array_equal(eval_skill, np.eye(4)[[best]])
+    ls, _ = block(ls, jnp.int32(2))
     np.testing.assert_array_equal(ls.skill, np.eye(4)[[best, best]])  # and keeps it
     np.testing.assert_array_equal(ls.skill_trials.episodes, [1.0, 1.0, 1.0, 1.0])  # no more trials
 

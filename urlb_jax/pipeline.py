@@ -58,6 +58,15 @@ class Pipeline:
             f"{cfg.domain}_{task or cfg.primal_task}", cfg.obs_type,
             action_repeat=cfg.action_repeat, settings=cfg.physics,
         )
+        # Traced once per process: jit caches a function's jaxpr by input shapes, also where it is called inside
+        # another trace, so the MJX step and reset (thousands of ops; ~13 s and ~6 s to trace on 2 CPU cores) and
+        # the evaluation (~35 s) are traced once, not at each call site (training, episode starts, evaluation
+        # in a block and at frame 0). XLA inlines the nested calls. The rounding can differ from an un-nested
+        # trace (walker's step alone is bit-identical; a whole smoke run's chaotic rollouts are not), and a
+        # given version stays deterministic. The smoke preset ran 413 s -> 353 s on 2 CPU cores (2026-12-17).
+        self._env_step = jax.jit(self.env.step)
+        self._env_reset = jax.jit(self.env.reset)
+        self.evaluate = jax.jit(self.evaluate)
         cfg.validate(self.env.episode_frames)
         self.task_ids = tuple(self.env.tasks.index(t) for t in cfg.tasks)
         self.pixels = cfg.obs_type == "pixels"
@@ -79,8 +88,13 @@ class Pipeline:
         self.seed_steps = cfg.ddpg.num_seed_frames // cfg.action_repeat
 
     # ------------------------------------------------------------------ pieces
-    def _skills(self, ls_fixed, use_fixed, key, n):
-        fresh = jax.vmap(self.method.sample_skill)(jax.random.split(key, n))
+    def _skills(self, ls_fixed, use_fixed, key, n, trials=None):
+        """(n, skill_dim): the fixed skill where use_fixed, else fresh ones: the method's sampler, or with
+        trials (fine-tuning with method.finetune_best_skill) skills not tried yet (skill_trials.py)."""
+        if trials is None:
+            fresh = jax.vmap(self.method.sample_skill)(jax.random.split(key, n))
+        else:
+            fresh = skill_trials.choose(key, trials, n)
         return jnp.where(use_fixed, jnp.broadcast_to(ls_fixed, fresh.shape), fresh)
 
     def _trials_skills(self, reward_free: bool) -> bool:
@@ -89,13 +103,10 @@ class Pipeline:
 
     def _start_episodes(self, buffer, key, task_id, fixed, use_fixed, trials, trial_mode: bool):
         k_env, k_skill = jax.random.split(key)
-        env_state = jax.vmap(self.env.reset)(
+        env_state = jax.vmap(self._env_reset)(
             jax.random.split(k_env, self.E), jnp.full((self.E,), task_id, jnp.int32))
-        if trial_mode:  # untried skills until all have had an episode, then the best (fixed)
-            fresh = skill_trials.choose(k_skill, trials, self.E)
-            skill = jnp.where(use_fixed, jnp.broadcast_to(fixed, fresh.shape), fresh)
-        else:
-            skill = self._skills(fixed, use_fixed, k_skill, self.E)
+        # trial mode: untried skills until all have had an episode, then the best (fixed)
+        skill = self._skills(fixed, use_fixed, k_skill, self.E, trials if trial_mode else None)
         return replay.begin_episodes(buffer, env_state.obs, skill), env_state, skill
 
     def _init_learner(self, agent, mstate, key, task_id, frames, reward_free: bool):
@@ -253,7 +264,7 @@ class Pipeline:
 
             action = self.ddpg.act(ls.agent, ls.env.obs, skill, k_act, g * E, False,
                                    num_expl_steps=self.seed_steps)  # [E, A]
-            env_state = jax.vmap(self.env.step)(ls.env, action)
+            env_state = jax.vmap(self._env_step)(ls.env, action)
             buffer = replay.add_step(ls.buffer, pos + 1, env_state.obs, action, env_state.reward,
                                      env_state.discount, skill)
             ep_ret = ls.episode_return + env_state.reward
@@ -385,11 +396,14 @@ class Pipeline:
             mstate = self.method.finetune_state(snapshot.method, fresh_method)
         return self._init_learner(agent, mstate, key, task_id, self.cfg.finetune_frames, False)
 
+    def finetune_train(self, ls: LearnerState, block: Array):
+        """A block's training: `eval_every_frames` frames with the extrinsic reward; returns (ls, metrics)."""
+        n = self.cfg.eval_every_frames // self.cfg.frames_per_vector_step
+        return self._run_steps(False, self.method.finetune_skill_every)(ls, block * n, n)
+
     def finetune_block(self, ls: LearnerState, block: Array):
         """Trains `eval_every_frames` frames with the extrinsic reward, then evaluates."""
-        n = self.cfg.eval_every_frames // self.cfg.frames_per_vector_step
-        run = self._run_steps(False, self.method.finetune_skill_every)
-        ls, metrics = run(ls, block * n, n)
+        ls, metrics = self.finetune_train(ls, block)
         key, k_eval = jax.random.split(ls.key)
         ls = ls.replace(key=key)
         return ls, metrics, self.evaluate(ls, k_eval)
@@ -402,12 +416,12 @@ class Pipeline:
         skill = self._skills(ls.fixed_skill, ls.use_fixed_skill, k_skill, 1)
         skill = jnp.broadcast_to(skill, (n, self.skill_dim))
         task = jnp.full((n,), ls.env.task_id[0], jnp.int32)
-        states = jax.vmap(self.env.reset)(jax.random.split(k_env, n), task)
+        states = jax.vmap(self._env_reset)(jax.random.split(k_env, n), task)
 
         def body(carry, _):
             s, ret = carry
             a = self.ddpg.act(ls.agent, s.obs, skill, key, 0, True)
-            s = jax.vmap(self.env.step)(s, a)
+            s = jax.vmap(self._env_step)(s, a)
             return (s, ret + s.reward), None
 
         (_, ret), _ = jax.lax.scan(body, (states, jnp.zeros((n,))), None, length=self.L)
