@@ -16,9 +16,12 @@ SEEDS = (0, 1)  # per task -> 8 dm_control episodes
 N_STEPS = 20
 
 
-@pytest.fixture(scope="module")
-def env():
-    return envs.make("jaco_reach_top_left", settings="dmc")
+# The default CI run checks parity under "fast" (the default settings, the ones users train with); dm_control's
+# own solver settings ("dmc": Newton 100/50, tol 1e-8, all 36 contact pairs) compile ~1.8x longer on CPU (4-7 min
+# here), so they run with -m slow, as in tests/test_envs_locomotion.py.
+@pytest.fixture(scope="module", params=[pytest.param("dmc", marks=pytest.mark.slow), "fast"])
+def env(request):
+    return envs.make("jaco_reach_top_left", settings=request.param)
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +142,8 @@ def test_box_proxies_bound_the_meshes_and_change_nothing_else():
 def test_reset_matches_dm_control(env, reference, rollout):
     obs0, rew0, _, _ = rollout
     assert obs0.shape == (8, jaco.OBS_DIM)
+    print(f"{env.spec.settings} reset: max |obs error| per block",
+          {k: float(np.abs(obs0[:, s] - reference["obs0"][:, s]).max()) for k, s in BLOCKS.items()})
     torque = BLOCKS["arm_torque"]
     rest = np.r_[0:torque.start, torque.stop:jaco.OBS_DIM]
     np.testing.assert_allclose(obs0[:, rest], reference["obs0"][:, rest], atol=2e-4, rtol=1e-4)
@@ -148,15 +153,21 @@ def test_reset_matches_dm_control(env, reference, rollout):
     np.testing.assert_allclose(rew0, reference["rew0"], atol=1e-5)
 
 
-def test_steps_match_dm_control(reference, rollout):
+# Max abs observation error over 20 steps per block. dmc: float32 Newton against dm_control's float64 solve.
+# fast (4/8 Newton iterations, no eulerdamp) measured within the same bounds on these starts (2026-12-17, CPU:
+# finger_pos 1.5e-3, finger_vel 9.5e-3, arm_torque 3.3e-3, arm_vel 3.3e-4), so one table serves both.
+STEP_TOLERANCE = {"arm_pos": 2e-3, "arm_torque": 0.15, "arm_vel": 2e-2, "finger_pos": 5e-3, "finger_vel": 0.3,
+                  "pinch_pos": 2e-3, "pinch_rmat": 5e-3, "duplo_angvel": 1e-2, "duplo_linvel": 1e-2,
+                  "duplo_quat": 1e-3, "duplo_pos": 1e-3}
+
+
+def test_steps_match_dm_control(env, reference, rollout):
     _, _, obs, rew = rollout
     err = np.abs(obs - reference["obs"])  # [8, 20, 55]
     report = {k: float(err[..., s].max()) for k, s in BLOCKS.items()}
-    print("max |obs error| over 20 steps:", report, "reward:", float(np.abs(rew - reference["rew"]).max()))
-    tol = {"arm_pos": 2e-3, "arm_torque": 0.15, "arm_vel": 2e-2, "finger_pos": 5e-3, "finger_vel": 0.3,
-           "pinch_pos": 2e-3, "pinch_rmat": 5e-3, "duplo_angvel": 1e-2, "duplo_linvel": 1e-2,
-           "duplo_quat": 1e-3, "duplo_pos": 1e-3}
-    for k, t in tol.items():
+    print(f"{env.spec.settings} max |obs error| over 20 steps:", report,
+          "reward:", float(np.abs(rew - reference["rew"]).max()))
+    for k, t in STEP_TOLERANCE.items():
         assert report[k] < t, (k, report[k])
     np.testing.assert_allclose(rew, reference["rew"], atol=5e-3)
 

@@ -147,19 +147,32 @@ def test_finetune_over_another_runs_results_is_refused(smoke):
                                                       checkpoint_every_chunks=0))
 
 
-def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
+def test_stopped_and_resumed_equals_uninterrupted(smoke, tmp_path, monkeypatch):
+    """A run stopped after a checkpoint and started again resumes there and ends with the uninterrupted run's
+    snapshot (exactly) and results; sent again once finished, it runs nothing. Pre-training stops on a deadline
+    already passed (TimeLimitReached after its first chunk, with a checkpoint there although they are due only
+    every 5 chunks); fine-tuning is "killed" after its first block (`stop_after_blocks`). Both phases share the
+    stop and checkpoint helpers (urlb_jax/run.py), so one phase per mechanism covers them; one test, not two,
+    because each re-runs the whole smoke pipeline (~75 s on 2 CPU cores)."""
     cfg, root, _ = smoke
     like = _snapshot_like(cfg)
-    run.run_pretrain(cfg, str(tmp_path), progress=False, stop_after_chunks=1)  # "killed" after chunk 1
+    every5 = dataclasses.replace(cfg, checkpoint_every_chunks=5)
+    compiled = run.compiled  # checkpoint_every_chunks is host-side only: reuse the fixture's compile
+    monkeypatch.setattr(run, "compiled", lambda c: compiled(dataclasses.replace(c, checkpoint_every_chunks=1)))
+    with pytest.raises(run.TimeLimitReached, match="pre-training stopped at 2000 frames") as stop:
+        run.run_pretrain(every5, str(tmp_path), progress=False, deadline=time.monotonic())
+    assert stop.value.frames == 2000
     d = checkpoint.run_dir(tmp_path, cfg)
     assert checkpoint.available_snapshots(d) == [2000]
-    run.run_pretrain(cfg, str(tmp_path), progress=False)  # resumes from the checkpoint
+    run.run_pretrain(every5, str(tmp_path), progress=False, deadline=time.monotonic() + 3600)  # resumes
     resumed = checkpoint.load_snapshot(d, 4000, like, cfg)
     reference = checkpoint.load_snapshot(checkpoint.run_dir(root, cfg), 4000, like, cfg)
     _leaves_equal(resumed, reference)
 
     rows_a = run.run_finetune(cfg, str(tmp_path), 4000, progress=False, stop_after_blocks=1)
     assert max(r["frame"] for r in rows_a) == 2000
+    ft = d / checkpoint.finetune_name(cfg, 4000)
+    assert {r["frame"] for r in _read_csv(ft / "results.csv")} == {"0", "2000"}  # written before stopping
     rows_b = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
     ref = _read_csv(checkpoint.run_dir(root, cfg) / checkpoint.finetune_name(cfg, 4000) / "results.csv")
     np.testing.assert_allclose([r["episode_reward"] for r in rows_b],
@@ -168,34 +181,11 @@ def test_killed_and_resumed_equals_uninterrupted(smoke, tmp_path):
     # Sent again once finished (as a GPU stage is, until it reports rc=0): both phases restore their last
     # checkpoint, run nothing and return the same results.
     assert run.run_pretrain(cfg, str(tmp_path), progress=False) == {}
-    rows_c = run.run_finetune(cfg, str(tmp_path), 4000, progress=False)
-    assert rows_c == rows_b
-
-
-def test_time_limit_stops_at_a_checkpoint_and_resumes(smoke, tmp_path, monkeypatch):
-    """A deadline already passed stops each phase after its first chunk, with a checkpoint there even when
-    checkpoints are due only every 5 chunks, and the resumed run ends with the uninterrupted results."""
-    cfg, root, _ = smoke
-    every5 = dataclasses.replace(cfg, checkpoint_every_chunks=5)
-    compiled = run.compiled  # checkpoint_every_chunks is host-side only: reuse the fixture's compile
-    monkeypatch.setattr(run, "compiled", lambda c: compiled(dataclasses.replace(c, checkpoint_every_chunks=1)))
-    now = time.monotonic()
-    with pytest.raises(run.TimeLimitReached, match="pre-training stopped at 2000 frames") as stop:
-        run.run_pretrain(every5, str(tmp_path), progress=False, deadline=now)
-    assert stop.value.frames == 2000
-    run.run_pretrain(every5, str(tmp_path), progress=False, deadline=time.monotonic() + 3600)
-    with pytest.raises(run.TimeLimitReached, match="fine-tuning 4000 stopped at 2000") as stop:
-        run.run_finetune(every5, str(tmp_path), 4000, progress=False, deadline=now)
-    d = checkpoint.run_dir(tmp_path, cfg) / checkpoint.finetune_name(cfg, 4000)
-    assert {r["frame"] for r in _read_csv(d / "results.csv")} == {"0", "2000"}  # written before stopping
-    rows = run.run_finetune(every5, str(tmp_path), 4000, progress=False)
-    ref = _read_csv(checkpoint.run_dir(root, cfg) / checkpoint.finetune_name(cfg, 4000) / "results.csv")
-    np.testing.assert_allclose([r["episode_reward"] for r in rows],
-                               [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
-    # Without checkpoints there is nothing to resume from: refused before any work.
+    assert run.run_finetune(cfg, str(tmp_path), 4000, progress=False) == rows_b
+    # Without checkpoints there is nothing to resume from: a time limit is refused before any work.
     with pytest.raises(ValueError, match="--checkpoint-every-chunks"):
         run.run_finetune(dataclasses.replace(cfg, checkpoint_every_chunks=0), str(tmp_path / "x"), 0,
-                         progress=False, deadline=now)
+                         progress=False, deadline=time.monotonic())
 
 
 @pytest.mark.slow  # a second pipeline compile (~2.5 min on CPU); the learner-level check (tests/test_ddpg.py) runs in CI

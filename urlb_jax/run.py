@@ -136,10 +136,11 @@ def _next_chunk_misses(deadline: float | None, last_chunk_s: float) -> bool:
 
 def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int, chunk_started: float,
                deadline: float | None, progress: dict) -> bool:
-    """After `done` of `total` chunks (or blocks): checkpoints when one is due, or when the next chunk would
-    miss `deadline` (so the stop that follows can resume there). Returns that out-of-time verdict."""
+    """After `done` of `total` chunks (or blocks): checkpoints when one is due, when the next chunk would
+    miss `deadline` (so the stop that follows can resume there), and after the last chunk (so that the finished
+    run sent again restores and runs nothing, whatever the checkpoint period). Returns the out-of-time verdict."""
     out_of_time = done < total and _next_chunk_misses(deadline, time.monotonic() - chunk_started)
-    if cfg.checkpoint_every_chunks and (done % cfg.checkpoint_every_chunks == 0 or out_of_time):
+    if cfg.checkpoint_every_chunks and (done % cfg.checkpoint_every_chunks == 0 or out_of_time or done == total):
         distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls), progress)  # distributed
     return out_of_time
 

@@ -83,9 +83,14 @@ run_one() {  # one stage by name
     # updates); with init and the first chunk, ~50 s per method after the compiles, so the methods take two calls.
     pipe_methods_a) stage pipe_methods_a 560 python scripts/benchmark_pipeline.py --domain walker --methods none icm disagreement rnd apt --seeds 10 --compile-workers 5 ;;
     pipe_methods_b) stage pipe_methods_b 560 python scripts/benchmark_pipeline.py --domain walker --methods proto smm diayn aps --seeds 10 --compile-workers 4 ;;
+    # 100 seeds alone (1 and 10 ran in the seventeenth session, H200): ~80 s compile, then init and two chunks of
+    # ~8k vmapped updates each at 100 seeds (an estimate: ~150 s + ~200 s), so it needs the whole call.
+    pipe_seeds100) stage pipe_seeds100 570 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 --replay-capacity 200000 --timed-chunks 1 --compile-workers 1 ;;
     pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --timed-chunks 1 --compile-workers 2 ;;
     # Pixels are update-bound (2026-12-16, H100: 89.5 ms per 10-seed DrQ-v2 step, so ~360 s per E=16 chunk).
     # E=8 (the paper-pixels preset) halves the chunk: 8,000 frames and 2,000 updates per seed.
+    # 10 seeds alone (issue 5's row), for a call with less time: compile, init, first chunk, one timed chunk.
+    pipe_pixels10) stage pipe_pixels10 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --timed-chunks 1 --compile-workers 1 ;;
     pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
     # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
