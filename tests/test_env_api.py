@@ -16,8 +16,15 @@ def env():
 
 
 @pytest.fixture(scope="module")
-def batched(env):
-    return jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+def auto(env):
+    """jit(vmap(auto_reset_step)): one compile of the step (and the reset inside it) for every test here."""
+    return jax.jit(jax.vmap(lambda s, a: auto_reset_step(env, s, a)))
+
+
+@pytest.fixture(scope="module")
+def batched(env, auto):
+    """(reset, step): the step is auto_reset_step's `stepped` (env.step itself), so it shares auto's compile."""
+    return jax.jit(jax.vmap(env.reset)), lambda s, a: auto(s, a)[1]
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -76,9 +83,8 @@ def test_nan_action_ends_only_that_episode(env, batched):
     np.testing.assert_array_equal(again.obs[1], out.obs[1])
 
 
-def test_time_limit_and_auto_reset(env, batched):
+def test_time_limit_and_auto_reset(env, batched, auto):
     reset, _ = batched
-    auto = jax.jit(jax.vmap(lambda s, a: auto_reset_step(env, s, a)))
     state = reset(jax.random.split(jax.random.key(5), B))
     a = jnp.zeros((B, 6))
     for i in range(env.episode_length):  # 20 agent steps x 50 frames = 1000 frames
