@@ -54,6 +54,7 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
     """The Pipeline and its jitted, vmapped entry points for a config, built once per process (so
     repeated runs of one config, e.g. a resume or the tests, reuse the compiled functions)."""
     pipe = Pipeline(cfg)
+    evaluate = jax.jit(jax.vmap(pipe.evaluate))
     # Donating the learner state (replay included) saves a copy on accelerators. On XLA:CPU, a
     # donated chunk call was seen to hang (waiting on its outputs, no thread running) after earlier
     # runs in the same process, so CPU does not donate; its state is small there.
@@ -64,9 +65,25 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
         pretrain_chunk=jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=donate),
         init_finetune=jax.jit(jax.vmap(pipe.init_finetune)),
         init_scratch=jax.jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k))),
-        finetune_block=jax.jit(jax.vmap(pipe.finetune_block, in_axes=(0, None)), donate_argnums=donate),
-        evaluate=jax.jit(jax.vmap(pipe.evaluate)),
+        finetune_block=_train_then_evaluate(
+            jax.jit(jax.vmap(pipe.finetune_train, in_axes=(0, None)), donate_argnums=donate), evaluate),
+        evaluate=evaluate,
     )
+
+
+def _train_then_evaluate(train, evaluate):
+    """vmap(Pipeline.finetune_block) as two compiled calls, training then evaluation, so that the evaluation
+    compiles once for the step-0 evaluation and every block's (one MJX rollout fewer to compile: the smoke
+    preset's evaluate takes 21.5 s of XLA:CPU compile on 2 cores). The eval key is split off the learner's key as Pipeline.finetune_block does."""
+    split = jax.jit(jax.vmap(lambda k: tuple(jax.random.split(k))))
+
+    def block(ls, b):
+        ls, metrics = train(ls, b)
+        key, k_eval = split(ls.key)
+        ls = ls.replace(key=key)
+        return ls, metrics, evaluate(ls, k_eval)
+
+    return block
 
 
 def _restore(cfg: PipelineConfig, layout, ckpt_dir, state_shapes) -> tuple[Any, dict] | None:
