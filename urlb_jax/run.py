@@ -74,7 +74,8 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
 def _train_then_evaluate(train, evaluate):
     """vmap(Pipeline.finetune_block) as two compiled calls, training then evaluation, so that the evaluation
     compiles once for the step-0 evaluation and every block's (one MJX rollout fewer to compile: the smoke
-    preset's evaluate takes 21.5 s of XLA:CPU compile on 2 cores). The eval key is split off the learner's key as Pipeline.finetune_block does."""
+    preset's evaluate takes 21.5 s of XLA:CPU compile on 2 cores). The eval key is split off the learner's
+    key as Pipeline.finetune_block does."""
     split = jax.jit(jax.vmap(lambda k: tuple(jax.random.split(k))))
 
     def block(ls, b):
