@@ -282,7 +282,9 @@ def test_learns_bandit():
         state, m = ddpg.update(state, batch, k_upd)
         return (state, key), m["critic_loss"]
 
-    (state, _), losses = jax.jit(lambda s: jax.lax.scan(step, (s, jax.random.key(1)), length=400))(
+    # 800 updates: at 400 the actor's tail outliers sat 0.17 from 0.5 on an AMD EPYC (0.06 at 800), a
+    # margin that depends on the CPU's matmul rounding.
+    (state, _), losses = jax.jit(lambda s: jax.lax.scan(step, (s, jax.random.key(1)), length=800))(
         state
     )
     assert float(losses[-20:].mean()) < 0.1 * float(losses[:20].mean())
