@@ -282,7 +282,7 @@ def test_learns_bandit():
         state, m = ddpg.update(state, batch, k_upd)
         return (state, key), m["critic_loss"]
 
-    # 800 updates: at 400 the actor's tail outliers sat 0.17 from 0.5 on an AMD EPYC (0.06 at 800), a
+    # 800 updates: at 400 the actor's tail outliers sat 0.156 from 0.5 on an AMD EPYC (0.058 at 800), a
     # margin that depends on the CPU's matmul rounding.
     (state, _), losses = jax.jit(lambda s: jax.lax.scan(step, (s, jax.random.key(1)), length=800))(
         state
