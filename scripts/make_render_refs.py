@@ -6,8 +6,11 @@ per pixel, -1 where no geom) in envs/assets/render_refs_<domain>.npz.
 
     MUJOCO_GL=egl python scripts/make_render_refs.py            # or MUJOCO_GL=osmesa (apt-get install libosmesa6)
     python scripts/make_render_refs.py --images                  # docs/images/render_<domain>.png (no GL needed)
+    MUJOCO_GL=egl python scripts/make_render_refs.py --compare   # stored refs vs the installed MuJoCo's renderer
 
 --images renders the stored states with envs/render.py and writes MuJoCo (top row) vs ours (bottom row).
+--compare renders the stored states again with the installed MuJoCo and prints how far its images and segmentation
+are from the stored ones, so that a MuJoCo upgrade shows whether the references (and the tests' bounds) still hold.
 """
 from __future__ import annotations
 
@@ -45,12 +48,7 @@ def render_pair(physics, camera: int, height: int, width: int):
 def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.ndarray]:
     out = {k: [] for k in ("qpos", "qvel", "act", "rgb", "seg")}
     for seed, n_steps in STATES:
-        if domain == "jaco":
-            from envs import jaco
-
-            env = jaco.make_dm_control_env(TASKS[domain], seed=seed)
-        else:
-            env = suite.load(domain, TASKS[domain], task_kwargs={"random": seed})
+        env = _dm_control_env(domain, seed)
         env.reset()
         rng = np.random.RandomState(seed)
         spec = env.action_spec()
@@ -72,6 +70,31 @@ def make_refs(domain: str, height: int = 84, width: int = 84) -> dict[str, np.nd
     refs["agent_geoms"] = np.asarray([n.startswith("jaco_arm/") if domain == "jaco" else m.geom_bodyid[g] > 0
                                       for g, n in enumerate(names)])
     return refs
+
+
+def _dm_control_env(domain: str, seed: int):
+    if domain == "jaco":
+        from envs import jaco
+
+        return jaco.make_dm_control_env(TASKS[domain], seed=seed)
+    return suite.load(domain, TASKS[domain], task_kwargs={"random": seed})
+
+
+def compare_with_installed(domain: str) -> dict[str, float]:
+    """Stored reference vs the installed MuJoCo's render of the same stored states (same camera, 84x84)."""
+    refs = np.load(ASSETS / f"render_refs_{domain}.npz")
+    env = _dm_control_env(domain, seed=0)  # kept alive: jaco's physics is a weak reference of its env
+    physics = env.physics
+    rgb_err, seg_agree, identical = [], [], 0
+    for qpos, qvel, act, rgb_ref, seg_ref in zip(*(refs[k] for k in ("qpos", "qvel", "act", "rgb", "seg"))):
+        with physics.reset_context():  # ends with mj_forward, as the refs' states were rendered
+            physics.data.qpos[:], physics.data.qvel[:], physics.data.act[:] = qpos, qvel, act
+        rgb, seg = render_pair(physics, int(refs["camera"]), *rgb_ref.shape[:2])
+        rgb_err.append(np.abs(rgb.astype(np.int16) - rgb_ref).mean())
+        seg_agree.append((seg == seg_ref).mean())
+        identical += int(np.array_equal(rgb, rgb_ref) and np.array_equal(seg, seg_ref))
+    return dict(states=len(rgb_err), identical=identical, max_mean_rgb_err=float(max(rgb_err)),
+                min_seg_agreement=float(min(seg_agree)))
 
 
 def save_side_by_side(domain: str, scale: int = 3):
@@ -114,8 +137,15 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--domains", nargs="+", default=list(CAMERAS))
     parser.add_argument("--images", action="store_true", help="write the docs' side-by-side PNGs instead")
+    parser.add_argument("--compare", action="store_true",
+                        help="print stored refs vs the installed MuJoCo's render of the same states; write nothing")
     args = parser.parse_args()
+    if args.compare:
+        print(f"MuJoCo {mujoco.__version__}: stored refs vs a fresh render of the same states")
     for domain in args.domains:
+        if args.compare:
+            print(domain, compare_with_installed(domain))
+            continue
         if args.images:
             save_side_by_side(domain)
             continue
