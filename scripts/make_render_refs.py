@@ -80,7 +80,7 @@ def _dm_control_env(domain: str, seed: int):
     return suite.load(domain, TASKS[domain], task_kwargs={"random": seed})
 
 
-def compare_with_installed(domain: str) -> dict[str, float]:
+def compare_with_installed(domain: str) -> dict[str, int | float]:
     """Stored reference vs the installed MuJoCo's render of the same stored states (same camera, 84x84)."""
     refs = np.load(ASSETS / f"render_refs_{domain}.npz")
     env = _dm_control_env(domain, seed=0)  # kept alive: jaco's physics is a weak reference of its env
