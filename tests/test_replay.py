@@ -214,3 +214,24 @@ def test_running_episodes_before_the_first_finished_one():
     assert set(np.asarray(slot).tolist()) == set(range(E)) and set(np.asarray(idx).tolist()) == {1}
     # a new episode starts with nothing written
     assert int(replay.begin_episodes(buf, jnp.zeros((E, OBS)), jnp.zeros((E, K))).written) == 0
+
+
+@pytest.mark.parametrize("include_running", [False, True])
+def test_sampleable_after_matches_the_buffer_at_every_step(include_running):
+    """The pipeline's update gate (a function of the step count, so it stays a lax.cond under vmap)
+    equals `sampleable` of a buffer written the pipeline's way, step by step over wrap-arounds."""
+    buf = replay.init(S, L, (OBS,), A, K, E)
+    buf = replay.begin_episodes(buf, jnp.zeros((E, OBS)), jnp.zeros((E, K)))
+    add_step = jax.jit(replay.add_step)
+    zeros = (jnp.zeros((E, OBS)), jnp.zeros((E, A)), jnp.zeros((E,)), jnp.ones((E,)), jnp.zeros((E, K)))
+    steps = 0
+    assert bool(replay.sampleable(buf, N, include_running)) == bool(
+        replay.sampleable_after(steps, L, N, include_running))
+    for _ in range(3 * L + 2):
+        buf = add_step(buf, jnp.int32(steps % L + 1), *zeros)
+        if steps % L == L - 1:
+            buf = replay.end_episodes(buf)
+            buf = replay.begin_episodes(buf, zeros[0], zeros[4])
+        steps += 1
+        assert bool(replay.sampleable(buf, N, include_running)) == bool(
+            replay.sampleable_after(steps, L, N, include_running)), steps

@@ -291,7 +291,7 @@ class Pipeline:
             # Updates: URLB updates when step >= num_seed_frames // AR and step % 2 == 0. With E envs
             # that is E/2 updates per vector step; we also wait until the replay has something to sample
             # (the first finished episodes, or with sample_running_episodes the first n steps).
-            due = (g * E >= self.seed_steps) & self._has_data(buffer, g)
+            due = (g * E >= self.seed_steps) & self._has_data(g, g + 1)  # step g is written
             if E == 1:
                 due = due & (g % upd_every == 0)
             carry = (ls.agent, ls.method, buffer)
@@ -312,11 +312,13 @@ class Pipeline:
 
         return vstep
 
-    def _has_data(self, buffer, g):
-        """Whether the replay has sampleable steps at global vector step g: the first episodes have
-        finished (g >= L), or with sample_running_episodes the first n steps are written."""
+    def _has_data(self, g, steps_written):
+        """Whether the replay has sampleable steps at global vector step g, once `steps_written` vector
+        steps are in it: the first episodes have finished (g >= L), or with sample_running_episodes the
+        first n steps are written (replay.sampleable_after: a function of the step count, not of the
+        batched buffer, so that the update's lax.cond stays a cond under vmap)."""
         if self.cfg.samples_running_episodes:
-            return replay.sampleable(buffer, self.cfg.ddpg.nstep, include_running=True)
+            return replay.sampleable_after(steps_written, self.L, self.cfg.ddpg.nstep, include_running=True)
         return g >= self.L
 
     def _maybe_regress(self, ls, skill, g, key):
@@ -327,7 +329,7 @@ class Pipeline:
         every = max(m.skill_every // self.cfg.action_repeat, 1)
         init_steps = getattr(m, "regress_after_steps", 4096) // self.cfg.action_repeat
         n_batches = -(-getattr(m, "regress_samples", 4096) // self.cfg.ddpg.batch_size)
-        due = (g * self.E > init_steps) & (g % every == 0) & self._has_data(ls.buffer, g)
+        due = (g * self.E > init_steps) & (g % every == 0) & self._has_data(g, g)  # before step g
 
         def regress(args):
             ls, skill = args

@@ -241,6 +241,16 @@ def sampleable(buf: ReplayState, nstep: int, include_running: bool = False) -> A
     return ok | (buf.written >= nstep) if include_running else ok
 
 
+def sampleable_after(steps, episode_len: int, nstep: int, include_running: bool = False):
+    """`sampleable` as a function of the step count alone: for a buffer that started empty and has had
+    `steps` vector steps written (begin_episodes, add_step t = 1..L, end_episodes after t = L), whether
+    anything can be sampled. The pipeline gates its updates on this instead of the buffer, because `steps`
+    is the same for every seed: under vmap a predicate read from the (batched) buffer would turn the
+    update's lax.cond into a select that computes the updates and throws them away."""
+    done = steps >= episode_len  # an episode has finished: num_valid > 0
+    return done | (steps % episode_len >= nstep) if include_running else done
+
+
 def sample(
     buf: ReplayState,
     key: PRNGKey,
