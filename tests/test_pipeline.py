@@ -272,11 +272,14 @@ def test_updates_wait_for_sampleable_data():
     urlb = Pipeline(dataclasses.replace(cfg, sample_running_episodes=False))
     fresh = Pipeline(dataclasses.replace(cfg, sample_running_episodes=True))
     n, L = cfg.ddpg.nstep, urlb.L
-    buf = replay.init(2 * cfg.num_envs, L, 3, 2, 0, cfg.num_envs)
-    early = buf.replace(written=jnp.int32(n))
-    assert not bool(urlb._has_data(early, jnp.int32(n))) and bool(urlb._has_data(early, jnp.int32(L)))
-    assert bool(fresh._has_data(early, jnp.int32(n)))
-    assert not bool(fresh._has_data(buf.replace(written=jnp.int32(n - 1)), jnp.int32(n - 1)))
+    # vector step g = n - 1 has written n steps of the running episodes (the buffer started empty)
+    assert not bool(urlb._has_data(jnp.int32(n - 1), jnp.int32(n)))
+    assert bool(urlb._has_data(jnp.int32(L), jnp.int32(L + 1)))
+    assert bool(fresh._has_data(jnp.int32(n - 1), jnp.int32(n)))
+    assert not bool(fresh._has_data(jnp.int32(n - 2), jnp.int32(n - 1)))
+    # the gate is the buffer's own rule (tests/test_replay.py checks it at every step)
+    buf = replay.init(2 * cfg.num_envs, L, 3, 2, 0, cfg.num_envs).replace(written=jnp.int32(n))
+    assert bool(replay.sampleable(buf, n, include_running=True)) == bool(fresh._has_data(jnp.int32(n - 1), n))
 
 
 def test_pipeline_samples_under_the_configs_replay_rules():
