@@ -81,7 +81,8 @@ def measure(built, timed_chunks):
     for c in range(1, 1 + timed_chunks):
         ls, m = chunk_fn(ls, jnp.int32(c))
     jax.block_until_ready(m)
-    dt = (time.perf_counter() - t) / timed_chunks
+    # --timed-chunks 0 (a short device call): the first chunk alone; the steady-state columns are nan.
+    dt = (time.perf_counter() - t) / timed_chunks if timed_chunks else float("nan")
     fps = chunk * cfg.num_seeds / dt
     return dict(domain=cfg.domain, method=cfg.method, conv=cfg.ddpg.conv_impl, seeds=cfg.num_seeds,
                 envs=cfg.num_envs, compile_s=compile_s, temp_gb=temp_gb, state_gb=state_gb, init_s=t_init,
@@ -96,7 +97,8 @@ def main():
     p.add_argument("--methods", nargs="+", default=["icm"])
     p.add_argument("--seeds", nargs="+", type=int, default=[1, 10, 100])
     p.add_argument("--num-envs", type=int, default=16)
-    p.add_argument("--timed-chunks", type=int, default=1)
+    p.add_argument("--timed-chunks", type=int, default=1,
+                   help="steady chunks to time after the first; 0 times the first chunk alone")
     p.add_argument("--hidden-dim", type=int, default=1024)
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--precision", default="default")
@@ -112,6 +114,8 @@ def main():
                         "before timing any; each one's compile seconds then include the contention")
     p.add_argument("--out", default=None)
     a = p.parse_args()
+    if a.timed_chunks < 0:
+        p.error(f"--timed-chunks must be 0 or more, got {a.timed_chunks}")
     cfgs = [_config(a.domain, method, s, a.num_envs, a.hidden_dim, a.batch_size, a.precision, a.physics,
                     a.obs_type, a.replay_capacity, conv) for method in a.methods for s in a.seeds
             for conv in a.conv_impl]

@@ -94,6 +94,9 @@ run_one() {  # one stage by name
     # E=4 for a call with ~300 s: 4,000 frames per seed per chunk, the first chunk all seed frames (no updates),
     # one timed chunk of 1,000 updates per seed; the same update-to-data ratio as E=8.
     pipe_pixels10_e4) stage pipe_pixels10_e4 300 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --num-envs 4 --batch-size 256 --replay-capacity 20000 --timed-chunks 1 --compile-workers 1 ;;
+    # The same configuration's first chunk alone (all seed frames, so no updates since the gate fix c1e6813), for a
+    # call with ~200 s left: on the old gate it took as long as a steady chunk (83.7 s vs 80.1 s, 2026-12-19, H200).
+    pipe_pixels10_first) stage pipe_pixels10_first 190 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --num-envs 4 --batch-size 256 --replay-capacity 20000 --timed-chunks 0 --compile-workers 1 ;;
     pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
     # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
