@@ -90,7 +90,8 @@ run_one() {  # one stage by name
     # above): a chunk is 4,000 frames and 2,000 updates per seed, the first chunk all seed frames (no updates since
     # c1e6813), so ~80 s of compiles (two at once), init, then two ~1-min chunks at 100 seeds (an estimate). The
     # update-to-data ratio is E=16's; only the stepping latency's share differs.
-    pipe_seeds100_e4) stage pipe_seeds100_e4 450 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 100 --num-envs 4 --replay-capacity 200000 --timed-chunks 1 --compile-workers 2 ;;
+    # 100 seeds is timed first (rows are saved as they finish), so a call cut short still keeps the row it is for.
+    pipe_seeds100_e4) stage pipe_seeds100_e4 450 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 100 10 --num-envs 4 --replay-capacity 200000 --timed-chunks 1 --compile-workers 2 ;;
     pipe_seeds) stage pipe_seeds 560 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 1 100 --replay-capacity 200000 --timed-chunks 1 --compile-workers 2 ;;
     # Pixels are update-bound (2026-12-16, H100: 89.5 ms per 10-seed DrQ-v2 step, so ~360 s per E=16 chunk).
     # E=8 (the paper-pixels preset) halves the chunk: 8,000 frames and 2,000 updates per seed.
