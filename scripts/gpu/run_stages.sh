@@ -24,22 +24,19 @@ flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders 
   (cd "runs/$1" && find . -name "*.csv" -o -name "config.json" | while read -r f; do
     cp "$f" "$OUT/$1__$(echo "${f#./}" | tr / _)"; done)
 }
-finetune_from_scratch() {  # name, domain, envs per seed, seconds, tasks...: DDPG from scratch, 100k frames,
-  # 10 seeds x the tasks (all vmapped; no tasks = the domain's four). The run lives in runs/ (git-ignored, kept
+finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py flags...: from scratch, 100k frames
+  # (the flags name the seeds, tasks and replay; all learners vmapped). The run lives in runs/ (git-ignored, kept
   # between calls while the machine stays warm) and checkpoints every chunk (10k frames), so a run cut by the
   # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT.
   # --time-limit-s stops it between chunks, at a checkpoint, before the limit (rc=3: resumable); the timeout
   # stays as the backstop (2026-12-16, tenth session: SIGINT could not stop a 110 s chunk, rc=137, the
   # chunk in flight lost).
   local name=$1 domain=$2 envs=$3 limit=$(budget "$4"); shift 4
-  local tasks=(); [ $# -gt 0 ] && tasks=(--finetune-tasks "$@")
-  local extra=(); [[ $name == urlb16_* ]] && extra=(--sample-running-episodes False)
   echo "=== $name (limit ${limit}s; resumes if runs/$name has a checkpoint)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   timeout --signal=INT --kill-after=30 "$limit" python scripts/finetune.py --domain "$domain" --method none \
-    --snapshot 0 --num-seeds 10 --num-envs "$envs" --checkpoint-every-chunks 1 --replay-capacity 100000 \
-    --time-limit-s $((limit - 15)) \
-    "${tasks[@]}" "${extra[@]}" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+    --snapshot 0 --num-envs "$envs" --checkpoint-every-chunks 1 --time-limit-s $((limit - 15)) \
+    "$@" --out "runs/$name" 2>&1 | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
 }
@@ -113,7 +110,23 @@ run_one() {  # one stage by name
     # urlb16_<domain>[_<task>...]: scores_* under URLB's replay rule (2026-12-16, H200: E=16 walker from scratch
     # scored 43-70% of the paper that way, learning in steps of 16k frames; docs/RESULTS.md).
     scores_*|urlb16_*|e1_*) IFS=_ read -r kind domain rest <<< "$s"
-      finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 ${rest//_/ } ;;
+      local flags=(--num-seeds 10 --replay-capacity 100000)
+      [ -n "$rest" ] && flags+=(--finetune-tasks ${rest//_/ })
+      [ "$kind" = urlb16 ] && flags+=(--sample-running-episodes False)
+      finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 "${flags[@]}" ;;
+    # pix_<domain>_<task>_<seed>x<n>: issue 5's DrQ-v2 pixel score, from scratch, 100k frames, seeds seed..seed+n-1
+    # of one task (paper-pixels preset: E=8, batch 256; the replay holds all 50k transitions, 112 episode slots of
+    # single uint8 frames, ~1.2 GB per seed).
+    # A 10-seed task is ~2,000 s of updates (499 frames/s, H200, thirty-first session): more than one session's
+    # 1,800 s of device time, and runs/ does not outlive the machine. Seed i has the same keys and initial state in
+    # any batch, and the same run up to float rounding (tests/test_pipeline.py::test_seed_in_batch_equals_seed_alone),
+    # so 10 seeds may run as groups, e.g. pix_walker_stand_1x5 and
+    # pix_walker_stand_6x5, each sent again on the warm machine until its summary shows rc=0; scripts/report.py
+    # reads the groups' results.csv files together. Size a group from a measured per-update time (pixel_update).
+    pix_*) IFS=_ read -r _ domain task group <<< "$s"
+      if [[ ! $group =~ ^([0-9]+)x([0-9]+)$ ]]; then echo "stage $s: want pix_<domain>_<task>_<seed>x<n>"; return; fi
+      finetune_from_scratch "$s" "$domain" 8 570 --preset paper-pixels --finetune-tasks "$task" \
+        --seed "${BASH_REMATCH[1]}" --num-seeds "${BASH_REMATCH[2]}" ;;
     # pre_<domain>_<method>: issue 4's 500k-frame scores for one method; send it again (warm machine) until its
     # summary shows rc=0. A 100k-frame chunk of 10 seeds is ~220 s (estimate), so ~4 calls per method and domain.
     pre_*) IFS=_ read -r _ domain method <<< "$s"; pre "$domain" "$method" 570 ;;
