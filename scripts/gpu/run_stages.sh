@@ -43,14 +43,15 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py f
 # From-scratch stages: scores_* is E=16 under today's default, urlb16_* E=16 under URLB's finished-episodes-only
 # replay rule (the default before 2026-12-16, ninth session), e1_* URLB's one env per seed. E=1 is latency-bound
 # (quadruped ~4 ms, walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again.
-pre() {  # domain, method, seconds: 500k-frame pre-training (10 seeds), then fine-tuning its 500k snapshot on the
-  # domain's 4 tasks; resumable across calls on the warm machine like the e1_* stages (runs/ is kept while it stays warm).
-  local domain=$1 method=$2 limit=$(budget "$3") name=pre_$1_$2
+pre() {  # name, domain, method, seconds, first seed, seeds: 500k-frame pre-training, then fine-tuning its 500k
+  # snapshot on the domain's 4 tasks; resumable across calls on the warm machine like the e1_* stages (runs/ is kept
+  # while it stays warm).
+  local name=$1 domain=$2 method=$3 limit=$(budget "$4") seed=$5 seeds=$6
   echo "=== $name (limit ${limit}s; resumes if runs/$name has checkpoints)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   # A 500k capacity holds all 500k frames, so sampling is URLB's 1M buffer's (fine-tuning starts a new replay).
   timeout --signal=INT --kill-after=30 "$limit" python scripts/pretrain.py --then-finetune --domain "$domain" \
-    --method "$method" --num-seeds 10 --pretrain-frames 500000 --snapshots 100000 500000 \
+    --method "$method" --seed "$seed" --num-seeds "$seeds" --pretrain-frames 500000 --snapshots 100000 500000 \
     --finetune-snapshots 500000 --replay-capacity 500000 --checkpoint-every-chunks 1 \
     --time-limit-s $((limit - 15)) --out "runs/$name" 2>&1 \
     | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
@@ -127,9 +128,14 @@ run_one() {  # one stage by name
       if [[ ! $group =~ ^([0-9]+)x([0-9]+)$ ]]; then echo "stage $s: want pix_<domain>_<task>_<seed>x<n>"; return; fi
       finetune_from_scratch "$s" "$domain" 8 570 --preset paper-pixels --finetune-tasks "$task" \
         --seed "${BASH_REMATCH[1]}" --num-seeds "${BASH_REMATCH[2]}" ;;
-    # pre_<domain>_<method>: issue 4's 500k-frame scores for one method; send it again (warm machine) until its
-    # summary shows rc=0. A 100k-frame chunk of 10 seeds is ~220 s (estimate), so ~4 calls per method and domain.
-    pre_*) IFS=_ read -r _ domain method <<< "$s"; pre "$domain" "$method" 570 ;;
+    # pre_<domain>_<method>[_<seed>x<n>]: issue 4's 500k-frame scores for one method (10 seeds, or seeds
+    # seed..seed+n-1); send it again (warm machine) until its summary shows rc=0. A 100k-frame chunk of 10 seeds is
+    # ~220 s (estimate), so ~4 calls per method and domain: more than one session's 1,800 s of device time with the
+    # fine-tuning, so the seeds may run as groups (as pix_*: pre_walker_icm_1x5, then pre_walker_icm_6x5).
+    pre_*) local rest=${s#pre_} seed=1 seeds=10
+      if [[ $rest =~ ^(.+)_([0-9]+)x([0-9]+)$ ]]; then
+        rest=${BASH_REMATCH[1]} seed=${BASH_REMATCH[2]} seeds=${BASH_REMATCH[3]}; fi
+      pre "$s" "${rest%%_*}" "${rest#*_}" 570 "$seed" "$seeds" ;;
     *) echo "unknown stage $s" ;;
   esac
 }
