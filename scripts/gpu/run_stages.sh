@@ -103,6 +103,9 @@ run_one() {  # one stage by name
     pipe_pixels10_first) stage pipe_pixels10_first 190 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --num-envs 4 --batch-size 256 --replay-capacity 20000 --timed-chunks 0 --compile-workers 1 ;;
     pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
     # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
+    # The DrQ-v2 step at 3 and 5 seeds (float32, the pipeline's default), to size pix_* seed groups: 25,000 updates
+    # per seed in a 100k-frame run, so a group fits one session where 25,000 x its step time is well under ~1,500 s.
+    pixel_update_groups) stage pixel_update_groups 150 python scripts/benchmark_pixel_update.py --methods none --seeds 3 5 --conv-impl lax --steps 20 --repeats 2 ;;
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
@@ -123,7 +126,7 @@ run_one() {  # one stage by name
     # any batch, and the same run up to float rounding (tests/test_pipeline.py::test_seed_in_batch_equals_seed_alone),
     # so 10 seeds may run as groups, e.g. pix_walker_stand_1x5 and
     # pix_walker_stand_6x5, each sent again on the warm machine until its summary shows rc=0; scripts/report.py
-    # reads the groups' results.csv files together. Size a group from a measured per-update time (pixel_update).
+    # reads the groups' results.csv files together. Size a group from a measured step time (pixel_update_groups).
     pix_*) IFS=_ read -r _ domain task group <<< "$s"
       if [[ ! $group =~ ^([0-9]+)x([0-9]+)$ ]]; then echo "stage $s: want pix_<domain>_<task>_<seed>x<n>"; return; fi
       finetune_from_scratch "$s" "$domain" 8 570 --preset paper-pixels --finetune-tasks "$task" \
