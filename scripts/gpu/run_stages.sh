@@ -58,6 +58,11 @@ pre() {  # name, domain, method, seconds, first seed, seeds: 500k-frame pre-trai
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
 }
+seed_group() {  # stage name without its prefix -> "rest first_seed seeds"; a _<seed>x<n> suffix picks seeds
+  # seed..seed+n-1, none means all 10 (seed i is the same learner in any batch, so groups add up to a 10-seed run)
+  if [[ $1 =~ ^(.+)_([0-9]+)x([0-9]+)$ ]]; then echo "${BASH_REMATCH[1]} ${BASH_REMATCH[2]} ${BASH_REMATCH[3]}"
+  else echo "$1 1 10"; fi
+}
 run_one() {  # one stage by name
   local s=$1
   case $s in
@@ -102,10 +107,10 @@ run_one() {  # one stage by name
     # call with ~200 s left: on the old gate it took as long as a steady chunk (83.7 s vs 80.1 s, 2026-12-19, H200).
     pipe_pixels10_first) stage pipe_pixels10_first 190 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --num-envs 4 --batch-size 256 --replay-capacity 20000 --timed-chunks 0 --compile-workers 1 ;;
     pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
-    # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
     # The DrQ-v2 step at 3 and 5 seeds (float32, the pipeline's default), to size pix_* seed groups: 25,000 updates
     # per seed in a 100k-frame run, so a group fits one session where 25,000 x its step time is well under ~1,500 s.
     pixel_update_groups) stage pixel_update_groups 150 python scripts/benchmark_pixel_update.py --methods none --seeds 3 5 --conv-impl lax --steps 20 --repeats 2 ;;
+    # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
@@ -118,26 +123,22 @@ run_one() {  # one stage by name
       [ -n "$rest" ] && flags+=(--finetune-tasks ${rest//_/ })
       [ "$kind" = urlb16 ] && flags+=(--sample-running-episodes False)
       finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 "${flags[@]}" ;;
-    # pix_<domain>_<task>_<seed>x<n>: issue 5's DrQ-v2 pixel score, from scratch, 100k frames, seeds seed..seed+n-1
-    # of one task (paper-pixels preset: E=8, batch 256; the replay holds all 50k transitions, 112 episode slots of
-    # single uint8 frames, ~1.2 GB per seed).
-    # A 10-seed task is ~2,000 s of updates (499 frames/s, H200, thirty-first session): more than one session's
-    # 1,800 s of device time, and runs/ does not outlive the machine. Seed i has the same keys and initial state in
-    # any batch, and the same run up to float rounding (tests/test_pipeline.py::test_seed_in_batch_equals_seed_alone),
-    # so 10 seeds may run as groups, e.g. pix_walker_stand_1x5 and
+    # pix_<domain>_<task>[_<seed>x<n>]: issue 5's DrQ-v2 pixel score, from scratch, 100k frames, one task (paper-pixels
+    # preset: E=8, batch 256; the replay holds all 50k transitions, 112 episode slots of single uint8 frames, ~1.2 GB
+    # per seed). A 10-seed task is ~2,000 s of updates (499 frames/s, H200, thirty-first session): more than one
+    # session's 1,800 s of device time, and runs/ does not outlive the machine. Seed i has the same keys and initial
+    # state in any batch, and the same run up to float rounding
+    # (tests/test_pipeline.py::test_seed_in_batch_equals_seed_alone), so run groups, e.g. pix_walker_stand_1x5 then
     # pix_walker_stand_6x5, each sent again on the warm machine until its summary shows rc=0; scripts/report.py
     # reads the groups' results.csv files together. Size a group from a measured step time (pixel_update_groups).
-    pix_*) IFS=_ read -r _ domain task group <<< "$s"
-      if [[ ! $group =~ ^([0-9]+)x([0-9]+)$ ]]; then echo "stage $s: want pix_<domain>_<task>_<seed>x<n>"; return; fi
-      finetune_from_scratch "$s" "$domain" 8 570 --preset paper-pixels --finetune-tasks "$task" \
-        --seed "${BASH_REMATCH[1]}" --num-seeds "${BASH_REMATCH[2]}" ;;
+    pix_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pix_}")"
+      finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
+        --seed "$seed" --num-seeds "$seeds" ;;
     # pre_<domain>_<method>[_<seed>x<n>]: issue 4's 500k-frame scores for one method (10 seeds, or seeds
     # seed..seed+n-1); send it again (warm machine) until its summary shows rc=0. A 100k-frame chunk of 10 seeds is
     # ~220 s (estimate), so ~4 calls per method and domain: more than one session's 1,800 s of device time with the
     # fine-tuning, so the seeds may run as groups (as pix_*: pre_walker_icm_1x5, then pre_walker_icm_6x5).
-    pre_*) local rest=${s#pre_} seed=1 seeds=10
-      if [[ $rest =~ ^(.+)_([0-9]+)x([0-9]+)$ ]]; then
-        rest=${BASH_REMATCH[1]} seed=${BASH_REMATCH[2]} seeds=${BASH_REMATCH[3]}; fi
+    pre_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pre_}")"
       pre "$s" "${rest%%_*}" "${rest#*_}" 570 "$seed" "$seeds" ;;
     *) echo "unknown stage $s" ;;
   esac
