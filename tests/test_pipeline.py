@@ -188,6 +188,31 @@ def test_stopped_and_resumed_equals_uninterrupted(smoke, tmp_path, monkeypatch):
                          progress=False, deadline=time.monotonic())
 
 
+def test_out_of_time_verdict_counts_the_checkpoint_save(monkeypatch):
+    """The stop verdict after a chunk budgets the next chunk and its checkpoint: a 0.2 s save before a deadline
+    0.3 s away stops the run (with a quick chunk alone it would go on), and the save's seconds come back so that
+    chunks without a checkpoint due are judged with it too."""
+    import types
+    saves = []
+    monkeypatch.setattr(run.distributed, "save_checkpoint",
+                        lambda layout, d, ls, progress: (saves.append(progress), time.sleep(0.2)))
+    layout = types.SimpleNamespace(local=lambda ls: ls)
+    now = time.monotonic()
+    every1, every5 = (types.SimpleNamespace(checkpoint_every_chunks=k) for k in (1, 5))
+    out, save_s = run._end_chunk(every1, layout, None, {}, 1, 10, now, now + 0.3, {"n": 1})
+    assert out and 0.2 <= save_s < 1.0 and len(saves) == 1
+    far = time.monotonic() + 60
+    out, _ = run._end_chunk(every1, layout, None, {}, 2, 10, time.monotonic(), far, {"n": 2})
+    assert not out and len(saves) == 2
+    # No checkpoint due (every 5 chunks): the last save's seconds still count; out of time, it saves to resume.
+    near = time.monotonic() + 0.1
+    out, _ = run._end_chunk(every5, layout, None, {}, 3, 10, time.monotonic(), near, {"n": 3}, last_save_s=0.2)
+    assert out and [p["n"] for p in saves] == [1, 2, 3]
+    out, _ = run._end_chunk(every5, layout, None, {}, 4, 10, time.monotonic(), time.monotonic() + 60, {"n": 4},
+                            last_save_s=0.2)
+    assert not out and len(saves) == 3
+
+
 @pytest.mark.slow  # a second pipeline compile (~2.5 min on CPU); the learner-level check (tests/test_ddpg.py) runs in CI
 def test_seed_in_batch_equals_seed_alone(smoke):
     """Seed i of a vmapped batch is seed i run alone: same initial state and key streams (exactly), same

@@ -146,21 +146,36 @@ def _check_deadline(cfg: PipelineConfig, layout, deadline: float | None) -> None
         raise ValueError("a time limit is single-process only (jax.distributed runs would stop unevenly)")
 
 
-def _next_chunk_misses(deadline: float | None, last_chunk_s: float) -> bool:
-    """True when a chunk as long as the last one (the first includes its compile: conservative) would end
-    after `deadline` (a time.monotonic() instant)."""
-    return deadline is not None and time.monotonic() + last_chunk_s > deadline
+def _next_chunk_misses(deadline: float | None, last_chunk_s: float, save_s: float = 0.0) -> bool:
+    """True when a chunk as long as the last one (the first includes its compile: conservative), followed by a
+    checkpoint as long as the last one, would end after `deadline` (a time.monotonic() instant)."""
+    return deadline is not None and time.monotonic() + last_chunk_s + save_s > deadline
+
+
+def _timed_save(layout, ckpt_dir, ls, progress: dict) -> float:
+    """Writes the checkpoint; returns its seconds (a 40-learner walker state, replay included, takes ~15 s on an
+    H200: the device-to-host copy and the write)."""
+    t = time.monotonic()
+    distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls), progress)  # distributed
+    return time.monotonic() - t
 
 
 def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int, chunk_started: float,
-               deadline: float | None, progress: dict) -> bool:
+               deadline: float | None, progress: dict, last_save_s: float = 0.0) -> tuple[bool, float]:
     """After `done` of `total` chunks (or blocks): checkpoints when one is due, when the next chunk would
     miss `deadline` (so the stop that follows can resume there), and after the last chunk (so that the finished
-    run sent again restores and runs nothing, whatever the checkpoint period). Returns the out-of-time verdict."""
-    out_of_time = done < total and _next_chunk_misses(deadline, time.monotonic() - chunk_started)
-    if cfg.checkpoint_every_chunks and (done % cfg.checkpoint_every_chunks == 0 or out_of_time or done == total):
-        distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls), progress)  # distributed
-    return out_of_time
+    run sent again restores and runs nothing, whatever the checkpoint period). Returns the out-of-time verdict
+    and the last checkpoint's seconds (pass it back next time).
+
+    The verdict counts the next chunk's checkpoint too: 2026-12-20 (H200), a 40-learner run judged on the chunk
+    alone was killed by its backstop timeout in the middle of the ~15 s save after it."""
+    chunk_s = time.monotonic() - chunk_started
+    due = bool(cfg.checkpoint_every_chunks) and (done % cfg.checkpoint_every_chunks == 0 or done == total)
+    save_s = _timed_save(layout, ckpt_dir, ls, progress) if due else last_save_s
+    out_of_time = done < total and _next_chunk_misses(deadline, chunk_s, save_s)
+    if out_of_time and not due and cfg.checkpoint_every_chunks:
+        save_s = _timed_save(layout, ckpt_dir, ls, progress)
+    return out_of_time, save_s
 
 
 def _stop_early(bar, done_here: int, stop_after: int | None, out_of_time: bool, phase: str, frames: int) -> bool:
@@ -202,7 +217,7 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
     snapshots = {}
     bar = tqdm(total=cfg.pretrain_frames, initial=start * cfg.pretrain_chunk_frames,
                desc=f"pretrain {cfg.domain}/{cfg.method}", unit="frame", disable=not progress)
-    t0 = time.perf_counter()
+    t0, save_s = time.perf_counter(), 0.0
     for c in range(start, n_chunks):
         t_chunk = time.monotonic()
         ls, metrics = chunk_fn(ls, jnp.int32(c))
@@ -214,8 +229,8 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
             snapshots[frames] = snap
             distributed.save_snapshot(layout, directory, frames, snap, cfg)
         _write_rows(layout.file(directory / "pretrain_metrics.csv"), rows)
-        out_of_time = _end_chunk(cfg, layout, ckpt_dir, ls, c + 1, n_chunks, t_chunk, deadline,
-                                 {"next_chunk": c + 1, "rows": rows})
+        out_of_time, save_s = _end_chunk(cfg, layout, ckpt_dir, ls, c + 1, n_chunks, t_chunk, deadline,
+                                         {"next_chunk": c + 1, "rows": rows}, save_s)
         bar.update(cfg.pretrain_chunk_frames)
         bar.set_postfix(fps=f"{(c + 1 - start) * cfg.pretrain_chunk_frames * cfg.num_seeds / (time.perf_counter() - t0):.0f}",
                         intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
@@ -283,7 +298,7 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
     bar = tqdm(total=cfg.finetune_frames, initial=start * cfg.eval_every_frames,
                desc=f"finetune {cfg.domain}/{method_name}@{snapshot_frames}", unit="frame",
                disable=not progress)
-    t0 = time.perf_counter()
+    t0, save_s = time.perf_counter(), 0.0
     for b in range(start, n_blocks):
         t_block = time.monotonic()
         ls, metrics, returns = block_fn(ls, jnp.int32(b))
@@ -294,8 +309,9 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                                           enumerate(_metric_rows(metrics, seed_ids, frame=frame))])
         _write_rows(layout.file(out / "results.csv"), results)  # distributed: per-process files
         _write_rows(layout.file(out / "metrics.csv"), metric_rows)
-        out_of_time = _end_chunk(cfg, layout, ckpt_dir, ls, b + 1, n_blocks, t_block, deadline,
-                                 {"next_block": b + 1, "results": results, "metrics": metric_rows})
+        out_of_time, save_s = _end_chunk(cfg, layout, ckpt_dir, ls, b + 1, n_blocks, t_block, deadline,
+                                         {"next_block": b + 1, "results": results, "metrics": metric_rows},
+                                         save_s)
         bar.update(cfg.eval_every_frames)
         bar.set_postfix(fps=f"{(b + 1 - start) * cfg.eval_every_frames * len(seeds) / (time.perf_counter() - t0):.0f}",
                         eval=f"{float(np.mean(returns)):.1f}")
