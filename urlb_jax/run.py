@@ -153,8 +153,8 @@ def _next_chunk_misses(deadline: float | None, last_chunk_s: float, save_s: floa
 
 
 def _timed_save(layout, ckpt_dir, ls, progress: dict) -> float:
-    """Writes the checkpoint; returns its seconds (a 40-learner walker state, replay included, takes ~15 s on an
-    H200: the device-to-host copy and the write)."""
+    """Writes the checkpoint; returns its seconds (the device-to-host copy and the write: several GB for 40
+    walker learners with their replays)."""
     t = time.monotonic()
     distributed.save_checkpoint(layout, ckpt_dir, layout.local(ls), progress)  # distributed
     return time.monotonic() - t
@@ -168,7 +168,7 @@ def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int,
     and the last checkpoint's seconds (pass it back next time).
 
     The verdict counts the next chunk's checkpoint too: 2026-12-20 (H200), a 40-learner run judged on the chunk
-    alone was killed by its backstop timeout in the middle of the ~15 s save after it."""
+    alone was killed by its backstop timeout (15 s later) in the middle of the save after it."""
     chunk_s = time.monotonic() - chunk_started
     due = bool(cfg.checkpoint_every_chunks) and (done % cfg.checkpoint_every_chunks == 0 or done == total)
     save_s = _timed_save(layout, ckpt_dir, ls, progress) if due else last_save_s
