@@ -118,10 +118,13 @@ run_one() {  # one stage by name
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
     # urlb16_<domain>[_<task>...]: scores_* under URLB's replay rule (2026-12-16, H200: E=16 walker from scratch
     # scored 43-70% of the paper that way, learning in steps of 16k frames; docs/RESULTS.md).
-    scores_*|urlb16_*|e1_*) IFS=_ read -r kind domain rest <<< "$s"
+    # dmc16_<domain>[_<task>...]: scores_* under dm_control's solver settings (--physics dmc), the paper-scale check
+    # of whether `fast` physics costs walker run (2026-12-20: 0.74 of the paper; on CPU dmc and fast were level).
+    scores_*|urlb16_*|e1_*|dmc16_*) IFS=_ read -r kind domain rest <<< "$s"
       local flags=(--num-seeds 10 --replay-capacity 100000)
       [ -n "$rest" ] && flags+=(--finetune-tasks ${rest//_/ })
       [ "$kind" = urlb16 ] && flags+=(--sample-running-episodes False)
+      [ "$kind" = dmc16 ] && flags+=(--physics dmc)
       finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 "${flags[@]}" ;;
     # pix_<domain>_<task>[_<seed>x<n>]: issue 5's DrQ-v2 pixel score, from scratch, 100k frames, one task (paper-pixels
     # preset: E=8, batch 256; the replay holds all 50k transitions, 112 episode slots of single uint8 frames, ~1.2 GB
