@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import jax
@@ -192,7 +193,6 @@ def test_out_of_time_verdict_counts_the_checkpoint_save(monkeypatch):
     """The stop verdict after a chunk budgets the next chunk and its checkpoint: a 0.2 s save before a deadline
     0.3 s away stops the run (with a quick chunk alone it would go on), and the save's seconds come back so that
     chunks without a checkpoint due are judged with it too."""
-    import types
     saves = []
     monkeypatch.setattr(run.distributed, "save_checkpoint",
                         lambda layout, d, ls, progress: (saves.append(progress), time.sleep(0.2)))

@@ -146,7 +146,7 @@ def _check_deadline(cfg: PipelineConfig, layout, deadline: float | None) -> None
         raise ValueError("a time limit is single-process only (jax.distributed runs would stop unevenly)")
 
 
-def _next_chunk_misses(deadline: float | None, last_chunk_s: float, save_s: float = 0.0) -> bool:
+def _next_chunk_misses(deadline: float | None, last_chunk_s: float, save_s: float) -> bool:
     """True when a chunk as long as the last one (the first includes its compile: conservative), followed by a
     checkpoint as long as the last one, would end after `deadline` (a time.monotonic() instant)."""
     return deadline is not None and time.monotonic() + last_chunk_s + save_s > deadline
