@@ -120,11 +120,17 @@ run_one() {  # one stage by name
     # scored 43-70% of the paper that way, learning in steps of 16k frames; docs/RESULTS.md).
     # dmc16_<domain>[_<task>...]: scores_* under dm_control's solver settings (--physics dmc), the paper-scale check
     # of whether `fast` physics costs walker run (2026-12-20: 0.74 of the paper; on CPU dmc and fast were level).
-    scores_*|urlb16_*|e1_*|dmc16_*) IFS=_ read -r kind domain rest <<< "$s"
+    # f32_<domain>[_<task>...]: scores_* with full float32 matmuls (--ddpg.matmul-precision float32, XLA's HIGHEST).
+    # The learner's default precision lets XLA use TF32 tensor cores on the H100/H200 (10-bit mantissa); PyTorch
+    # 1.7-1.11 did too on Ampere by default, 1.12 on multiplies in float32, and URLB pins no torch version
+    # (conda_env.yml: cudatoolkit 11.1, mid-2021). The third suspect for walker run's gap (thirty-eighth session);
+    # slower per update than TF32 (not yet measured).
+    scores_*|urlb16_*|e1_*|dmc16_*|f32_*) IFS=_ read -r kind domain rest <<< "$s"
       local flags=(--num-seeds 10 --replay-capacity 100000)
       [ -n "$rest" ] && flags+=(--finetune-tasks ${rest//_/ })
       [ "$kind" = urlb16 ] && flags+=(--sample-running-episodes False)
       [ "$kind" = dmc16 ] && flags+=(--physics dmc)
+      [ "$kind" = f32 ] && flags+=(--ddpg.matmul-precision float32)
       finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 "${flags[@]}" ;;
     # pix_<domain>_<task>[_<seed>x<n>]: issue 5's DrQ-v2 pixel score, from scratch, 100k frames, one task (paper-pixels
     # preset: E=8, batch 256; the replay holds all 50k transitions, 112 episode slots of single uint8 frames, ~1.2 GB
