@@ -27,7 +27,7 @@ import optax
 from flax import struct
 
 from urlb_jax import distributions as dist
-from urlb_jax.networks import MLP, LayerNormTanh, dense
+from urlb_jax.networks import MLP, LayerNormTanh, dense, tf32_emulated_dot_general
 from urlb_jax.types import Array, Batch, Metrics, Params, PRNGKey
 
 
@@ -55,7 +55,9 @@ class DDPGConfig:
     # losses train the pixel encoder. True: the critic trains it in pre-training (update_encoder's intent).
     unsup_critic_trains_encoder: bool = False
     # "default", or a jax.default_matmul_precision value: "bfloat16", "tensorfloat32", "float32" (XLA's
-    # DEFAULT, HIGH and HIGHEST precision; "bfloat16" is the same as "default", the backend's fastest)
+    # DEFAULT, HIGH and HIGHEST precision; "bfloat16" is the same as "default", the backend's fastest; on an
+    # H100/H200 "default" multiplies float32 in TF32), or "tf32-emulated": the actor's and critic's Linear layers
+    # round their operands to TF32 on any backend (urlb_jax.networks.round_to_tf32), to check on CPU what TF32 does
     matmul_precision: str = "default"
     # pixels: how the encoder's 3x3 convs run. "lax" (lax.conv, cuDNN on GPU), "patches" (patch extraction and
     # one matmul; under a vmap over seeds a batched matmul instead of a grouped conv) or "auto" (patches on CPU,
@@ -66,7 +68,7 @@ class DDPGConfig:
     conv_dtype: str = "float32"
 
     def __post_init__(self):
-        precisions = ("default", "bfloat16", "tensorfloat32", "float32")
+        precisions = ("default", "bfloat16", "tensorfloat32", "float32", "tf32-emulated")
         if self.matmul_precision not in precisions:
             raise ValueError(f"matmul_precision {self.matmul_precision!r}: choose one of {precisions}")
         from agents.encoder import check_conv_options
@@ -86,14 +88,15 @@ class Actor(nn.Module):
     hidden_dim: int
     trunk_dim: int | None = None  # None: hidden_dim (states)
     pixels: bool = False
+    dot_general: Callable | None = None  # None: nn.Dense's lax.dot_general
 
     @nn.compact
     def __call__(self, obs):
-        h = LayerNormTanh(self.trunk_dim or self.hidden_dim, name="trunk")(obs)
-        h = nn.relu(dense(self.hidden_dim)(h))
+        h = LayerNormTanh(self.trunk_dim or self.hidden_dim, self.dot_general, name="trunk")(obs)
+        h = nn.relu(dense(self.hidden_dim, dot_general=self.dot_general)(h))
         if self.pixels:
-            h = nn.relu(dense(self.hidden_dim)(h))
-        return jnp.tanh(dense(self.action_dim)(h))
+            h = nn.relu(dense(self.hidden_dim, dot_general=self.dot_general)(h))
+        return jnp.tanh(dense(self.action_dim, dot_general=self.dot_general)(h))
 
 
 class Critic(nn.Module):
@@ -105,17 +108,19 @@ class Critic(nn.Module):
     critic_dim: int = 1
     trunk_dim: int | None = None
     pixels: bool = False
+    dot_general: Callable | None = None
 
     @nn.compact
     def __call__(self, obs, action):
         if self.pixels:
-            h = LayerNormTanh(self.trunk_dim, name="trunk")(obs)
+            h = LayerNormTanh(self.trunk_dim, self.dot_general, name="trunk")(obs)
             h = jnp.concatenate([h, action], -1)
             heads = (self.hidden_dim, self.hidden_dim, self.critic_dim)
         else:
-            h = LayerNormTanh(self.hidden_dim, name="trunk")(jnp.concatenate([obs, action], -1))
+            h = LayerNormTanh(self.hidden_dim, self.dot_general, name="trunk")(jnp.concatenate([obs, action], -1))
             heads = (self.hidden_dim, self.critic_dim)
-        return MLP(heads, name="Q1")(h), MLP(heads, name="Q2")(h)
+        return (MLP(heads, dot_general=self.dot_general, name="Q1")(h),
+                MLP(heads, dot_general=self.dot_general, name="Q2")(h))
 
 
 @struct.dataclass
@@ -168,14 +173,15 @@ def make_ddpg(
                                                                 cfg.conv_dtype)
         obs_dim = encoder_lib.repr_dim(obs_shape)
     trunk_dim = cfg.feature_dim if pixels else None
-    actor = Actor(action_dim, cfg.hidden_dim, trunk_dim, pixels)
-    critic = Critic(cfg.hidden_dim, critic_dim, trunk_dim, pixels)
+    dot_general = tf32_emulated_dot_general if cfg.matmul_precision == "tf32-emulated" else None
+    actor = Actor(action_dim, cfg.hidden_dim, trunk_dim, pixels, dot_general)
+    critic = Critic(cfg.hidden_dim, critic_dim, trunk_dim, pixels, dot_general)
     tx = optax.adam(cfg.lr, b1=0.9, b2=0.999, eps=1e-8)  # torch.optim.Adam defaults
     stddev_fn = dist.make_schedule(cfg.stddev_schedule)
     in_dim = obs_dim + skill_dim
 
     def precision():
-        if cfg.matmul_precision == "default":
+        if cfg.matmul_precision in ("default", "tf32-emulated"):
             return contextlib.nullcontext()
         return jax.default_matmul_precision(cfg.matmul_precision)
 

@@ -291,3 +291,48 @@ def test_learns_bandit():
     obs = jax.random.normal(jax.random.key(2), (64, 2))
     mu = ddpg.act(state, obs, jnp.zeros((64, 0)), jax.random.key(0), 0, eval_mode=True)
     np.testing.assert_allclose(np.asarray(mu), 0.5, atol=0.15)
+
+
+# ---- TF32 emulation (matmul_precision "tf32-emulated": what the GPU's default precision does, on CPU) ----
+def test_round_to_tf32_keeps_10_mantissa_bits_ties_to_even():
+    from urlb_jax.networks import round_to_tf32
+
+    ulp = 2.0**-10  # TF32's spacing just above 1.0
+    x = np.array([1.0, 1 + ulp, 1 + 0.5 * ulp, 1 + 1.5 * ulp, 1 + 0.75 * ulp, -3.0 - 0.25 * ulp], np.float32)
+    np.testing.assert_array_equal(np.asarray(round_to_tf32(jnp.asarray(x))),
+                                  np.array([1.0, 1 + ulp, 1.0, 1 + 2 * ulp, 1 + ulp, -3.0], np.float32))
+    r = np.asarray(round_to_tf32(jax.random.normal(jax.random.key(0), (4096,))))
+    assert (r.view(np.uint32) & 0x1FFF == 0).all()  # the 13 low mantissa bits are gone
+    v = np.asarray(jax.random.normal(jax.random.key(0), (4096,)))
+    rel = np.abs(r - v) / np.abs(v)
+    assert rel.max() <= 2.0**-11 * (1 + 1e-6) and rel.mean() > 2.0**-14  # half an ulp at most, and it rounds
+
+
+def test_tf32_emulated_dense_rounds_forward_and_backward_operands():
+    from urlb_jax.networks import round_to_tf32, tf32_emulated_dot_general
+
+    k = jax.random.split(jax.random.key(1), 3)
+    x, w, g = (jax.random.normal(k[0], (8, 64)), jax.random.normal(k[1], (64, 16)),
+               jax.random.normal(k[2], (8, 16)))
+    dn = (((1,), (0,)), ((), ()))
+    y, vjp = jax.vjp(lambda a, b: tf32_emulated_dot_general(a, b, dn), x, w)
+    r64 = lambda t: np.asarray(round_to_tf32(t), np.float64)  # noqa: E731
+    np.testing.assert_allclose(y, r64(x) @ r64(w), rtol=1e-5, atol=1e-5)
+    dx, dw = vjp(g)
+    np.testing.assert_allclose(dx, r64(g) @ r64(w).T, rtol=1e-5, atol=1e-5)  # the GPU's backward GEMMs
+    np.testing.assert_allclose(dw, r64(x).T @ r64(g), rtol=1e-5, atol=1e-5)
+    exact = np.asarray(x, np.float64) @ np.asarray(w, np.float64)
+    assert np.abs(np.asarray(y) - exact).max() > 1e-4  # not float32's answer (errors ~1e-6 here)
+
+
+def test_tf32_emulated_ddpg_has_the_same_params_and_nearly_the_same_update():
+    ddpg, state, batch = _setup()
+    tf32 = make_ddpg(dataclasses.replace(CFG, matmul_precision="tf32-emulated"), D, A)
+    assert jax.tree.structure(tf32.init(jax.random.key(0))) == jax.tree.structure(state)
+    key = jax.random.key(3)
+    new, m = jax.jit(ddpg.update)(state, batch, key)
+    new_tf32, m_tf32 = jax.jit(tf32.update)(state, batch, key)
+    np.testing.assert_allclose(m_tf32["critic_loss"], m["critic_loss"], rtol=2e-2)
+    assert m_tf32["critic_loss"] != m["critic_loss"]  # the rounding reaches the losses
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, atol=1e-3), new_tf32.critic_params,
+                 new.critic_params)
