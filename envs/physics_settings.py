@@ -4,11 +4,10 @@ MJX with dm_control's Newton 100/50 iterations is latency-bound on a GPU (../sha
 solver iterations, per domain, to the cheapest measured values whose parity rows against dm_control equal those of
 the more expensive settings to every digit shown by `scripts/benchmark_envs.py --parity` (docs/ENVIRONMENTS.md has
 the tables). The line-search count matters most: MJX runs all `ls_iterations` line-search steps under vmap (a scan
-of lax.cond), while the Newton loop can stop early. Quadruped under
-"fast" also prunes its contacts to toes + torso vs floor (envs/quadruped.py); jaco under "fast" lets only the hand
-and fingers touch the Duplo (envs/jaco.py). eulerdamp stays on: it only
-matters with joint damping (walker, quadruped have some) and turning it off cost parity for no measurable speed
-on CPU.
+of lax.cond), while the Newton loop can stop early. Quadruped under "fast" also drops its self-collisions, keeping
+only body vs floor (envs/quadruped.py); jaco under "fast" lets only the hand and fingers touch the Duplo
+(envs/jaco.py). eulerdamp stays on: it only matters with joint damping (walker, quadruped have some) and turning it
+off cost parity for no measurable speed on CPU.
 
 `Options` is the full description of a setting; `options(domain, settings)` looks one up and `apply_options`
 writes it into an MjModel. Measurement scripts build candidate `Options` directly.
@@ -26,7 +25,8 @@ class Options:
     iterations: int | None = None  # None: keep the model's (dm_control's) value
     ls_iterations: int | None = None
     eulerdamp: bool = True
-    prune_contacts: bool = False  # quadruped only: toes + torso vs floor (Playground PR #122)
+    prune_contacts: bool = False  # quadruped only: floor contacts only (Playground PR #122)
+    floor_geoms: str = "toes_torso"  # quadruped, when pruned: "toes_torso" or "body" (envs/quadruped.py)
     box_proxies: bool = False  # jaco only: the robot collides through boxes, not meshes (envs/jaco.py)
     duplo_contacts: str = "robot"  # jaco only: "robot" or "hand" (which robot meshes touch the Duplo)
 
@@ -34,7 +34,9 @@ class Options:
 _DMC = Options()
 _FAST = {
     "walker": Options(iterations=8, ls_iterations=5),
-    "quadruped": Options(iterations=4, ls_iterations=4, prune_contacts=True),
+    # quadruped: floor contacts only, but for every body geom (since 2026-12-21; before, only the toes and the
+    # torso touched the floor and the legs sank through it: docs/ENVIRONMENTS.md "Quadruped legs and the floor").
+    "quadruped": Options(iterations=4, ls_iterations=4, prune_contacts=True, floor_geoms="body"),
     # jaco: only the hand and fingers collide with the Duplo (same contact parity, 1.65x faster on CPU at B=16;
     # docs/ENVIRONMENTS.md "Jaco in contact").
     "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False, duplo_contacts="hand"),

@@ -41,13 +41,24 @@ def load_mj_model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(dmc_quadruped.make_model(floor_size=_FLOOR_SIZE), common.ASSETS)
 
 
-def prune_contacts(mj_model: mujoco.MjModel) -> mujoco.MjModel:
-    """Only the four toes and the torso collide, and only with the floor (Playground PR #122): 159 -> 5 pairs."""
+FLOOR_GEOMS = ("toes_torso", "body")  # which geoms touch the floor when contacts are pruned
+
+
+def prune_contacts(mj_model: mujoco.MjModel, floor_geoms: str = "toes_torso") -> mujoco.MjModel:
+    """Contacts with the floor only, no self-collisions; dm_control has 159 pairs, all 19 body geoms included.
+
+    "toes_torso": only the four toes and the torso touch the floor (Playground PR #122): 5 pairs. The thighs,
+    shins and feet then pass through the floor (scripts/quadruped_contact_check.py measures how often).
+    "body": every body geom touches the floor: 19 pairs.
+    """
+    if floor_geoms not in FLOOR_GEOMS:
+        raise ValueError(f"unknown floor_geoms {floor_geoms!r}; valid: {FLOOR_GEOMS}")
     names = {mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(mj_model.ngeom)}
     assert {"floor", "torso", *_TOES} <= names
     for g in range(mj_model.ngeom):
         name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, g)
-        mj_model.geom_contype[g] = 1 if name in ("torso", *_TOES) else 0
+        touches = name != "floor" if floor_geoms == "body" else name in ("torso", *_TOES)
+        mj_model.geom_contype[g] = 1 if touches else 0
         mj_model.geom_conaffinity[g] = 1 if name == "floor" else 0
     return mj_model
 
@@ -128,7 +139,7 @@ def build_from_options(opts: physics_settings.Options, settings: str = "custom")
     mj_model = physics_settings.apply_options(load_mj_model(), opts)
     full_model = load_mj_model()  # the reset's height search always uses dm_control's full contact set
     if opts.prune_contacts:
-        prune_contacts(mj_model)
+        prune_contacts(mj_model, opts.floor_geoms)
     torso = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, "torso")
     st = mujoco.mjtSensor
     imu = jnp.asarray(_sensor_index(mj_model, st.mjSENS_GYRO, st.mjSENS_ACCELEROMETER))

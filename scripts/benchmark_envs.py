@@ -57,6 +57,7 @@ CANDIDATES = {
         "4/8, pruned": O(4, 8, prune_contacts=True),
         "4/4, pruned": O(4, 4, prune_contacts=True),
         "4/2, pruned": O(4, 2, prune_contacts=True),
+        "4/4, body vs floor": O(4, 4, prune_contacts=True, floor_geoms="body"),  # 19 pairs (fifty-first session)
     },
     "jaco": {  # speed only (--only); contact parity: scripts/jaco_contact_parity.py
         "4/8, all robot-Duplo pairs": O(4, 8, eulerdamp=False),  # `fast` before 2026-12-15 (sixth session)

@@ -150,3 +150,43 @@ def test_quadruped_height_search_is_dm_controls():
     np.testing.assert_array_equal([height_np(q[3:7]) for q in qpos], qpos[:, 2])
     height_jnp = jax.jit(jax.vmap(make_height_fn(ref.physics.model.ptr, jnp)))
     np.testing.assert_allclose(height_jnp(jnp.asarray(qpos[:, 3:7], jnp.float32)), qpos[:, 2], atol=1e-6)
+
+
+def _leg_floor_depth(qpos: np.ndarray) -> np.ndarray:
+    """Deepest floor penetration of a thigh, shin or foot per state, under dm_control's full contact set (m)."""
+    model = dmc_reference.Reference("quadruped_walk", seed=0).physics.model.ptr
+    data = mujoco.MjData(model)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    legs = {g for g in range(model.ngeom)
+            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g).startswith(("thigh", "shin", "foot"))}
+    depth = np.zeros(len(qpos))
+    for i, q in enumerate(qpos.astype(np.float64)):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        for c in data.contact[: data.ncon]:
+            if floor in (c.geom1, c.geom2) and {c.geom1, c.geom2} & legs:
+                depth[i] = max(depth[i], -c.dist)
+    return depth
+
+
+def test_quadruped_legs_do_not_sink_into_the_floor(results):
+    """Under every setting the thighs, shins and feet stand on the floor, as in dm_control (the `fast` pruning
+    before 2026-12-21 let only toes and torso touch it, and the legs sank up to 0.34 m under random actions)."""
+    env = results["env"]["quadruped"]
+    rng = np.random.default_rng(0)
+    actions = np.repeat(rng.uniform(-1, 1, (10, 4, env.action_size)), 10, axis=0).astype(np.float32)  # held 10
+
+    def step(state, action):
+        state = jax.vmap(env.step)(state, action)
+        return state, state.data.qpos
+
+    @jax.jit
+    def rollout(key, actions):  # actions [steps, envs, nu] -> qpos [steps, envs, nq]
+        state = jax.vmap(env.reset)(jax.random.split(key, actions.shape[1]))
+        return jax.lax.scan(step, state, actions)[1]
+
+    qpos = np.asarray(rollout(jax.random.key(0), jnp.asarray(actions)))[::2].reshape(-1, env.mj_model.nq)
+    depth = _leg_floor_depth(qpos)
+    print(f"{results['settings']}: leg depth max {depth.max():.3f} m, >1 cm in {np.mean(depth > 0.01):.1%}")
+    # dm_control itself: 0.022 m at most, >1 cm in 0.5% of 16,000 states (scripts/quadruped_contact_check.py)
+    assert depth.max() < 0.05 and np.mean(depth > 0.01) < 0.05

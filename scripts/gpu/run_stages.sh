@@ -70,6 +70,8 @@ run_one() {  # one stage by name
     # 2026-12-15 (H100), one compile at a time: 16-25 s per batch size; walker 19-67 ms per step.
     # 2026-12-15 (H200), quadruped dmc + fast, 8 at a time: 181 s to compile all, 213 s for the call (docs/BENCHMARKS.md).
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
+    # 2026-12-21: today's fast (every body geom vs floor) beside the old one (toes + torso: "4/4, pruned").
+    envs_quadruped_floor) stage envs_quadruped_floor 330 python scripts/benchmark_envs.py --domains quadruped --settings fast --only "4/4, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-15 (H200), jaco fast, 4 at a time: 491 s to compile; 46.4 ms/step at B=1, 129 ms at B=16 (so ~33 s at
     # B=4096, an extrapolation: hence 3 steps, 1 repeat). If the limit cuts it, send it again on the warm machine:
