@@ -34,9 +34,10 @@ class Options:
 _DMC = Options()
 _FAST = {
     "walker": Options(iterations=8, ls_iterations=5),
-    # quadruped: floor contacts only, but for every body geom (since 2026-12-21; before, only the toes and the
-    # torso touched the floor and the legs sank through it: docs/ENVIRONMENTS.md "Quadruped legs and the floor").
-    "quadruped": Options(iterations=4, ls_iterations=4, prune_contacts=True, floor_geoms="body"),
+    # quadruped (since 2026-12-21): floor contacts only, but for every body geom, and Newton 5/5. Before, only the
+    # toes and the torso touched the floor (the legs sank through it) and 4 iterations left 100-step trajectories
+    # off dm_control's, where 5 or more match it to every digit: docs/ENVIRONMENTS.md "Quadruped legs and the floor".
+    "quadruped": Options(iterations=5, ls_iterations=5, prune_contacts=True, floor_geoms="body"),
     # jaco: only the hand and fingers collide with the Duplo (same contact parity, 1.65x faster on CPU at B=16;
     # docs/ENVIRONMENTS.md "Jaco in contact").
     "jaco": Options(iterations=4, ls_iterations=8, eulerdamp=False, duplo_contacts="hand"),

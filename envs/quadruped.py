@@ -63,6 +63,34 @@ def prune_contacts(mj_model: mujoco.MjModel, floor_geoms: str = "toes_torso") ->
     return mj_model
 
 
+def contact_depths(qpos: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """How deep geoms overlap in each state of qpos [..., nq], under dm_control's full contact set (m, >= 0).
+
+    Returns, per body geom name, its depth below the floor, and the deepest overlap of two body geoms (a
+    self-collision). A diagnostic for pruned contact sets (numpy, MuJoCo's own collision; slow: ~50 us a state).
+    """
+    model = load_mj_model()
+    data = mujoco.MjData(model)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(model.ngeom)]
+    flat = np.asarray(qpos, np.float64).reshape(-1, model.nq)
+    depth = {n: np.zeros(len(flat)) for n in names if n != "floor"}
+    self_depth = np.zeros(len(flat))
+    for i, q in enumerate(flat):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        for c in data.contact[: data.ncon]:
+            if c.dist >= 0:
+                continue
+            if floor in (c.geom1, c.geom2):
+                other = names[c.geom2 if c.geom1 == floor else c.geom1]
+                depth[other][i] = max(depth[other][i], -c.dist)
+            else:
+                self_depth[i] = max(self_depth[i], -c.dist)
+    shape = np.shape(qpos)[:-1]
+    return {n: d.reshape(shape) for n, d in depth.items()}, self_depth.reshape(shape)
+
+
 def _height_table() -> np.ndarray:
     """dm_control's z attempts, accumulated in float64 exactly as `z_pos += 0.01` does."""
     z, out = 0.0, []

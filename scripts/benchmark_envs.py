@@ -53,11 +53,14 @@ CANDIDATES = {
         "dmc (Newton 100/50, 159 pairs)": O(),
         "10/20, 159 pairs": O(10, 20),
         "4/8, 159 pairs": O(4, 8),
+        # "pruned": only toes + torso touch the floor (`fast` before 2026-12-21; the legs sink through it)
         "10/20, pruned": O(10, 20, prune_contacts=True),
         "4/8, pruned": O(4, 8, prune_contacts=True),
         "4/4, pruned": O(4, 4, prune_contacts=True),
         "4/2, pruned": O(4, 2, prune_contacts=True),
         "4/4, body vs floor": O(4, 4, prune_contacts=True, floor_geoms="body"),  # 19 pairs (fifty-first session)
+        "5/5, body vs floor": O(5, 5, prune_contacts=True, floor_geoms="body"),
+        "8/5, body vs floor": O(8, 5, prune_contacts=True, floor_geoms="body"),
     },
     "jaco": {  # speed only (--only); contact parity: scripts/jaco_contact_parity.py
         "4/8, all robot-Duplo pairs": O(4, 8, eulerdamp=False),  # `fast` before 2026-12-15 (sixth session)

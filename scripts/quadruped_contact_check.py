@@ -15,9 +15,11 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from urlb_jax import xla_flags  # noqa: E402
+
+xla_flags.set_defaults()  # before jax starts, as the other scripts (and tests/conftest.py) do
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 
@@ -92,33 +94,8 @@ def dmc_rollout(task: str, actions: np.ndarray, seed: int):
     return np.asarray(qpos).transpose(1, 0, 2), np.asarray(reward).T
 
 
-def penetration(qpos: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Depths (m, >= 0) in each state of qpos [..., nq] under dm_control's full contact set: per geom name, how
-    far it is below the floor; and the deepest overlap of two body geoms (a self-collision)."""
-    model = quadruped.load_mj_model()
-    data = mujoco.MjData(model)
-    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(model.ngeom)]
-    flat = qpos.reshape(-1, qpos.shape[-1])
-    depth = {n: np.zeros(len(flat)) for n in names if n != "floor"}
-    self_depth = np.zeros(len(flat))
-    for i, q in enumerate(flat):
-        data.qpos[:] = q
-        mujoco.mj_forward(model, data)
-        for c in data.contact[: data.ncon]:
-            if c.dist >= 0:
-                continue
-            if floor in (c.geom1, c.geom2):
-                other = names[c.geom2 if c.geom1 == floor else c.geom1]
-                depth[other][i] = max(depth[other][i], -c.dist)
-            else:
-                self_depth[i] = max(self_depth[i], -c.dist)
-    shape = qpos.shape[:-1]
-    return {n: d.reshape(shape) for n, d in depth.items()}, self_depth.reshape(shape)
-
-
 def summarise(source: str, qpos: np.ndarray, reward: np.ndarray, seconds: float) -> dict:
-    depth, self_depth = penetration(qpos)
+    depth, self_depth = quadruped.contact_depths(qpos)
     others = np.max([d for n, d in depth.items() if n not in _ALLOWED], axis=0)  # [steps, envs]
     allowed = np.max([depth[n] for n in _ALLOWED], axis=0)
     worst = max((n for n in depth if n not in _ALLOWED), key=lambda n: depth[n].max())

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs import dmc_reference
+from envs import dmc_reference, quadruped
 from envs.quadruped import make_height_fn
 
 TASKS = [t for t in envs.TASKS if t.split("_")[0] in ("walker", "quadruped")]
@@ -152,23 +152,6 @@ def test_quadruped_height_search_is_dm_controls():
     np.testing.assert_allclose(height_jnp(jnp.asarray(qpos[:, 3:7], jnp.float32)), qpos[:, 2], atol=1e-6)
 
 
-def _leg_floor_depth(qpos: np.ndarray) -> np.ndarray:
-    """Deepest floor penetration of a thigh, shin or foot per state, under dm_control's full contact set (m)."""
-    model = dmc_reference.Reference("quadruped_walk", seed=0).physics.model.ptr
-    data = mujoco.MjData(model)
-    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-    legs = {g for g in range(model.ngeom)
-            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g).startswith(("thigh", "shin", "foot"))}
-    depth = np.zeros(len(qpos))
-    for i, q in enumerate(qpos.astype(np.float64)):
-        data.qpos[:] = q
-        mujoco.mj_forward(model, data)
-        for c in data.contact[: data.ncon]:
-            if floor in (c.geom1, c.geom2) and {c.geom1, c.geom2} & legs:
-                depth[i] = max(depth[i], -c.dist)
-    return depth
-
-
 def test_quadruped_legs_do_not_sink_into_the_floor(results):
     """Under every setting the thighs, shins and feet stand on the floor, as in dm_control (the `fast` pruning
     before 2026-12-21 let only toes and torso touch it, and the legs sank up to 0.34 m under random actions)."""
@@ -186,7 +169,33 @@ def test_quadruped_legs_do_not_sink_into_the_floor(results):
         return jax.lax.scan(step, state, actions)[1]
 
     qpos = np.asarray(rollout(jax.random.key(0), jnp.asarray(actions)))[::2].reshape(-1, env.mj_model.nq)
-    depth = _leg_floor_depth(qpos)
+    floor_depth, _ = quadruped.contact_depths(qpos)  # per geom, under dm_control's full contact set
+    depth = np.max([d for name, d in floor_depth.items() if name.startswith(("thigh", "shin", "foot"))], axis=0)
     print(f"{results['settings']}: leg depth max {depth.max():.3f} m, >1 cm in {np.mean(depth > 0.01):.1%}")
     # dm_control itself: 0.022 m at most, >1 cm in 0.5% of 16,000 states (scripts/quadruped_contact_check.py)
     assert depth.max() < 0.05 and np.mean(depth > 0.01) < 0.05
+
+
+def test_quadruped_100_steps_stay_on_dm_controls_trajectory(results):
+    """After 100 steps in contact, hinge angles still match dm_control's (Newton 4 iterations, `fast` before
+    2026-12-21, were 0.024 rad off here; 5 or more match dm_control's own settings to 5e-6:
+    docs/ENVIRONMENTS.md "Quadruped legs and the floor")."""
+    env = results["env"]["quadruped"]
+    steps = 100
+    actions = np.random.default_rng(0).uniform(-1, 1, (4, steps, env.action_size)).astype(np.float32)
+    refs = [dmc_reference.rollout(t, seed, actions[i]) for i, (t, seed) in
+            enumerate([("quadruped_walk", 0), ("quadruped_walk", 1), ("quadruped_jump", 0), ("quadruped_jump", 1)])]
+    start = [np.stack([r[0][j] for r in refs]).astype(np.float32) for j in range(3)]
+
+    @jax.jit
+    def rollout(qpos, qvel, act, actions):  # actions [B, T, nu] -> obs [B, T, 78]
+        state = jax.vmap(env.reset_from)(qpos, qvel, act)
+        step = lambda s, a: (lambda n: (n, n.obs))(jax.vmap(env.step)(s, a))  # noqa: E731
+        return jnp.swapaxes(jax.lax.scan(step, state, jnp.swapaxes(actions, 0, 1))[1], 0, 1)
+
+    obs = np.asarray(rollout(*start, actions))
+    hinge_err = np.abs(obs[:, -1, :16] - np.stack([r[2][-1, :16] for r in refs])).max()
+    print(f"{results['settings']}: hinge qpos error after {steps} steps {hinge_err:.2g} rad")
+    # Under the project's XLA flags (tests/conftest.py): 5/5 gives 7.2e-6, 4/4 0.011. Without them one of these
+    # episodes drifts to 3e-3 whatever the iteration count (float32 rounding, measured 2026-12-21).
+    assert hinge_err < 1e-3
