@@ -15,7 +15,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from urlb_jax import xla_flags  # noqa: E402
+from urlb_jax import tables, xla_flags  # noqa: E402
 
 xla_flags.set_defaults()  # before jax starts, as the other scripts (and tests/conftest.py) do
 import jax  # noqa: E402
@@ -112,34 +112,20 @@ def summarise(source: str, qpos: np.ndarray, reward: np.ndarray, seconds: float)
     }
 
 
-def table(rows: list[dict]) -> str:
-    keys = list(rows[0])
-    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def main(args: Args):
-    rng = np.random.default_rng(args.seed)
-    env_probe = envs.make("quadruped_jump")
-    actions = random_actions(rng, args.envs, args.steps, env_probe.action_size, args.hold)
+    task = "quadruped_jump"
+    actions = random_actions(np.random.default_rng(args.seed), args.envs, args.steps,
+                             quadruped.load_mj_model().nu, args.hold)
     rows = []
-    for task in ("quadruped_jump",):
-        for settings in args.settings:
-            t0 = time.time()
-            qpos, reward = mjx_rollout(task, settings, actions, args.seed)
-            rows.append(summarise(f"MJX `{settings}`", qpos, reward, time.time() - t0))
-            print(rows[-1], flush=True)
+    for settings in args.settings:
         t0 = time.time()
-        qpos, reward = dmc_rollout(task, actions, args.seed)
-        rows.append(summarise("dm_control", qpos, reward, time.time() - t0))
+        qpos, reward = mjx_rollout(task, settings, actions, args.seed)
+        rows.append(summarise(f"MJX `{settings}`", qpos, reward, time.time() - t0))
         print(rows[-1], flush=True)
-    text = table(rows)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
-
+    t0 = time.time()
+    qpos, reward = dmc_rollout(task, actions, args.seed)
+    rows.append(summarise("dm_control", qpos, reward, time.time() - t0))
+    tables.emit(tables.markdown(list(rows[0]), [[str(v) for v in r.values()] for r in rows]), args.out)
 
 if __name__ == "__main__":
     main(tyro.cli(Args))

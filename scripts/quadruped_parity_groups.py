@@ -13,7 +13,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from urlb_jax import xla_flags  # noqa: E402
+from urlb_jax import tables, xla_flags  # noqa: E402
 
 xla_flags.set_defaults()  # before jax starts, as the other scripts (and tests/conftest.py) do
 import jax  # noqa: E402
@@ -53,6 +53,7 @@ class Args:
     steps: int = 100
     seeds: int = 2  # dm_control seeds per task
     only: tuple[str, ...] = ()  # candidates whose name contains one of these (all when empty)
+    out: str | None = None  # optional .md file for the table
 
 
 def references(steps: int, seeds: int):
@@ -86,16 +87,17 @@ def rollout(opts: Options, name: str, start, task_ids, actions):
 
 def main(args: Args):
     start, task_ids, actions, ref_obs, ref_rew = references(args.steps, args.seeds)
-    print("| candidate | " + " | ".join(f"{g} err @{args.steps} (mean/max)" for g in GROUPS) + " | reward err max |")
-    print("|---|" + "---|" * (len(GROUPS) + 1))
+    header = ["candidate", *(f"{g} err @{args.steps} (mean/max)" for g in GROUPS), "reward err max"]
+    rows = []
     for name, opts in CANDIDATES.items():
         if args.only and not any(o in name for o in args.only):
             continue
         obs, rew = rollout(opts, name, start, task_ids, actions)
         err = np.abs(obs - ref_obs)[:, -1]  # [B, 78] at the last step
         cells = [f"{err[:, s].max(-1).mean():.2g} / {err[:, s].max():.2g}" for s in GROUPS.values()]
-        print(f"| {name} | " + " | ".join(cells) + f" | {np.abs(rew - ref_rew).max():.2g} |", flush=True)
-
+        rows.append([name, *cells, f"{np.abs(rew - ref_rew).max():.2g}"])
+        print(rows[-1], flush=True)
+    tables.emit(tables.markdown(header, rows), args.out)
 
 if __name__ == "__main__":
     main(tyro.cli(Args))

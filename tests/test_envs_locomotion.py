@@ -187,10 +187,13 @@ def test_quadruped_100_steps_stay_on_dm_controls_trajectory(results):
             enumerate([("quadruped_walk", 0), ("quadruped_walk", 1), ("quadruped_jump", 0), ("quadruped_jump", 1)])]
     start = [np.stack([r[0][j] for r in refs]).astype(np.float32) for j in range(3)]
 
+    def step(state, action):
+        state = jax.vmap(env.step)(state, action)
+        return state, state.obs
+
     @jax.jit
     def rollout(qpos, qvel, act, actions):  # actions [B, T, nu] -> obs [B, T, 78]
         state = jax.vmap(env.reset_from)(qpos, qvel, act)
-        step = lambda s, a: (lambda n: (n, n.obs))(jax.vmap(env.step)(s, a))  # noqa: E731
         return jnp.swapaxes(jax.lax.scan(step, state, jnp.swapaxes(actions, 0, 1))[1], 0, 1)
 
     obs = np.asarray(rollout(*start, actions))
