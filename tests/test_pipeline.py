@@ -213,6 +213,14 @@ def test_out_of_time_verdict_counts_the_checkpoint_save(monkeypatch):
     assert not out and len(saves) == 3
 
 
+def test_progress_bar_shows_checkpoint_seconds_only_with_checkpoints():
+    """Device logs carry the last checkpoint write's seconds (ckpt_s) beside frames/s, and runs without
+    checkpoints show none rather than a misleading 0.0."""
+    with_ckpt, without = (types.SimpleNamespace(checkpoint_every_chunks=k) for k in (1, 0))
+    assert run._ckpt_postfix(with_ckpt, 3.14159) == {"ckpt_s": "3.1"}
+    assert run._ckpt_postfix(without, 3.14159) == {}
+
+
 @pytest.mark.slow  # a second pipeline compile (~2.5 min on CPU); the learner-level check (tests/test_ddpg.py) runs in CI
 def test_seed_in_batch_equals_seed_alone(smoke):
     """Seed i of a vmapped batch is seed i run alone: same initial state and key streams (exactly), same

@@ -160,6 +160,12 @@ def _timed_save(layout, ckpt_dir, ls, progress: dict) -> float:
     return time.monotonic() - t
 
 
+def _ckpt_postfix(cfg: PipelineConfig, save_s: float) -> dict:
+    """The progress bar's ckpt_s: the last checkpoint write's seconds (device-to-host copy included), so that
+    device logs show what checkpointing costs a chunk; nothing when checkpoints are off."""
+    return {"ckpt_s": f"{save_s:.1f}"} if cfg.checkpoint_every_chunks else {}
+
+
 def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int, chunk_started: float,
                deadline: float | None, progress: dict, last_save_s: float = 0.0) -> tuple[bool, float]:
     """After `done` of `total` chunks (or blocks): checkpoints when one is due, when the next chunk would
@@ -233,7 +239,7 @@ def run_pretrain(cfg: PipelineConfig, out_root: str, progress: bool = True,
                                          {"next_chunk": c + 1, "rows": rows}, save_s)
         bar.update(cfg.pretrain_chunk_frames)
         bar.set_postfix(fps=f"{(c + 1 - start) * cfg.pretrain_chunk_frames * cfg.num_seeds / (time.perf_counter() - t0):.0f}",
-                        intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}")
+                        intr=f"{float(np.mean(metrics.get('intr_reward', np.nan))):.3f}", **_ckpt_postfix(cfg, save_s))
         if _stop_early(bar, c + 1 - start, stop_after_chunks, out_of_time, "pre-training", frames):
             break
     bar.close()
@@ -314,7 +320,7 @@ def run_finetune(cfg: PipelineConfig, out_root: str, snapshot_frames: int,
                                          save_s)
         bar.update(cfg.eval_every_frames)
         bar.set_postfix(fps=f"{(b + 1 - start) * cfg.eval_every_frames * len(seeds) / (time.perf_counter() - t0):.0f}",
-                        eval=f"{float(np.mean(returns)):.1f}")
+                        eval=f"{float(np.mean(returns)):.1f}", **_ckpt_postfix(cfg, save_s))
         if _stop_early(bar, b + 1 - start, stop_after_blocks, out_of_time, f"fine-tuning {snapshot_frames}", frame):
             break
     bar.close()
