@@ -56,3 +56,25 @@ def test_time_limit_flag_gives_a_deadline_and_exit_code_3(capsys):
         cli.stopped_for_time(run.TimeLimitReached("pre-training", 2000))
     assert stop.value.code == cli.TIME_LIMIT_EXIT_CODE == 3
     assert "stopped at 2000 frames" in capsys.readouterr().err
+
+
+def test_urlb_presets_are_the_paper_presets_at_one_env_per_seed(capsys):
+    """--preset urlb / urlb-pixels: URLB's single stream per seed (E = 1, finished episodes only), every other
+    default the paper preset's; flags still override them; an unknown preset names the valid ones."""
+    import dataclasses
+
+    from urlb_jax import config
+
+    cfg, _ = cli.parse("test", ["--preset", "urlb", "--domain", "quadruped"])
+    paper, _ = cli.parse("test", ["--domain", "quadruped"])
+    assert (cfg.num_envs, cfg.samples_running_episodes) == (1, False)
+    assert (paper.num_envs, paper.samples_running_episodes) == (16, True)
+    assert dataclasses.replace(cfg, num_envs=paper.num_envs) == paper
+    pixels, _ = cli.parse("test", ["--preset", "urlb-pixels"])
+    assert pixels == config.paper_pixels(num_envs=1) and pixels.action_repeat == 2
+    cfg, _ = cli.parse("test", ["--preset", "urlb", "--num-envs", "4"])
+    assert cfg.num_envs == 4
+    with pytest.raises(SystemExit):
+        cli.parse("test", ["--preset", "urlbx"])
+    assert "urlb-pixels" in capsys.readouterr().err
+    assert "urlb-pixels" in _help(capsys)

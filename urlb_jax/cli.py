@@ -14,7 +14,9 @@ import tyro
 from urlb_jax import config as config_lib
 
 PRESETS = {"paper": config_lib.PipelineConfig, "smoke": config_lib.smoke,
-           "paper-pixels": config_lib.paper_pixels, "smoke-pixels": config_lib.smoke_pixels}
+           "paper-pixels": config_lib.paper_pixels, "smoke-pixels": config_lib.smoke_pixels,
+           "urlb": config_lib.urlb, "urlb-pixels": config_lib.urlb_pixels}
+PRESET_CHOICES = "{" + ",".join(PRESETS) + "}"
 
 
 def _parse_hparam(text: str):
@@ -51,7 +53,7 @@ def stopped_for_time(err: Exception) -> NoReturn:
 
 
 def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.PipelineConfig, argparse.Namespace]:
-    """`--preset {paper,smoke,paper-pixels,smoke-pixels}` picks the defaults; every PipelineConfig field is then a flag
+    """`--preset {paper,smoke,paper-pixels,smoke-pixels,urlb,urlb-pixels}` picks the defaults; every PipelineConfig field is then a flag
     (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
     hyperparameter; `--out DIR` is the runs root."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -69,7 +71,7 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
         importlib.import_module(module)
     default = PRESETS[known.preset](**preset_overrides)
     cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
-                   + "\n\nAlso: --preset {paper,smoke,paper-pixels,smoke-pixels} (defaults), --out DIR, --hparam key=value, --import MODULE,"
+                   + f"\n\nAlso: --preset {PRESET_CHOICES} (defaults), --out DIR, --hparam key=value, --import MODULE,"
                    " --no-progress, --time-limit-s SECONDS.")
     cfg = _tasks_for_domain(cfg, default)
     if known.hparam:

@@ -185,6 +185,19 @@ def paper_pixels(**overrides) -> PipelineConfig:
     return PipelineConfig(**base)
 
 
+def urlb(**overrides) -> PipelineConfig:
+    """URLB's data schedule exactly: one environment per seed, so an update every 2 frames from the same single
+    stream and the replay samples finished episodes only (SPEC §6). The default's E = 16 keeps the update-to-data
+    ratio but not the stream: at paper scale it scored 1.4-1.6 standard errors above this on quadruped stand and
+    jump (docs/RESULTS.md). MJX at one env is latency-bound, so this runs several times slower per frame."""
+    return PipelineConfig(**{"num_envs": 1, **overrides})
+
+
+def urlb_pixels(**overrides) -> PipelineConfig:
+    """paper_pixels at URLB's one environment per seed (see urlb)."""
+    return paper_pixels(**{"num_envs": 1, **overrides})
+
+
 def smoke_pixels(**overrides) -> PipelineConfig:
     """A tiny CPU pixel run: 1 walker seed, 1 env, 2 pre-training episodes (the second with 250 updates), ICM
     with small nets, batch 8. Slow on CPU (the conv encoder's updates and the renderer dominate)."""
