@@ -223,6 +223,8 @@ def main():
     device = jax.devices()[0]
     header = [f"<!-- {datetime.date.today()} {device.platform} {device.device_kind}: "
               f"python scripts/benchmark_envs.py {' '.join(os.sys.argv[1:])} -->"]
+    if os.environ.get("XLA_FLAGS"):  # the flags change what is timed (e.g. envs_cmdbuf's command buffers)
+        header.append(f"<!-- XLA_FLAGS={os.environ['XLA_FLAGS']} -->")
     if args.parity:
         lines = parity(args.domains or ["walker", "quadruped"], args.seeds, args.steps or 20, args.only)
     else:

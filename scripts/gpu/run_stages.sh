@@ -72,6 +72,15 @@ run_one() {  # one stage by name
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-21: today's fast (every body geom vs floor) beside the old one (toes + torso: "4/4, pruned").
     envs_quadruped_floor) stage envs_quadruped_floor 330 python scripts/benchmark_envs.py --domains quadruped --settings fast --only "4/4, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
+    # Small batches are latency-bound: XLA:GPU copies a while loop's predicate to the host every iteration, and
+    # MJX's Newton solver and line search are while loops (several per substep). Command buffers of type WHILE and
+    # CONDITIONAL (CUDA graph conditional nodes) keep those loops on the device. The same B = 1 and 16 rows without
+    # and with them, an unmeasured idea (fifty-third session); a jaxlib that rejects the flag fails the second
+    # half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
+    envs_cmdbuf) for cb in off on; do
+        local flags=""; [ "$cb" = on ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+        stage "envs_cmdbuf_$cb" 170 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2
+      done ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-15 (H200), jaco fast, 4 at a time: 491 s to compile; 46.4 ms/step at B=1, 129 ms at B=16 (so ~33 s at
     # B=4096, an extrapolation: hence 3 steps, 1 repeat). If the limit cuts it, send it again on the warm machine:
