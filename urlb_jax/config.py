@@ -186,10 +186,10 @@ def paper_pixels(**overrides) -> PipelineConfig:
 
 
 def urlb(**overrides) -> PipelineConfig:
-    """URLB's data schedule exactly: one environment per seed, so an update every 2 frames from the same single
-    stream and the replay samples finished episodes only (SPEC §6). The default's E = 16 keeps the update-to-data
-    ratio but not the stream: at paper scale it scored 1.4-1.6 standard errors above this on quadruped stand and
-    jump (docs/RESULTS.md). MJX at one env is latency-bound, so this runs several times slower per frame."""
+    """URLB's data schedule exactly: one environment per seed, so an update every 2 env steps of one stream, and
+    the replay samples finished episodes only (SPEC §6). The default's E = 16 keeps the update-to-data ratio but
+    not the stream: at paper scale it scored 1.4-1.6 standard errors above this on quadruped stand and jump
+    (docs/RESULTS.md). MJX at one env per seed is latency-bound (wall times in docs/BENCHMARKS.md)."""
     return PipelineConfig(**{"num_envs": 1, **overrides})
 
 
