@@ -53,8 +53,8 @@ def stopped_for_time(err: Exception) -> NoReturn:
 
 
 def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.PipelineConfig, argparse.Namespace]:
-    """`--preset {paper,smoke,paper-pixels,smoke-pixels,urlb,urlb-pixels}` picks the defaults; every
-    PipelineConfig field is then a flag (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
+    """`--preset NAME` (a key of PRESETS) picks the defaults; every PipelineConfig field is then a flag
+    (e.g. --domain quadruped --num-seeds 10 --ddpg.batch-size 256); `--hparam k=v` overrides a method
     hyperparameter; `--out DIR` is the runs root."""
     argv = list(sys.argv[1:] if argv is None else argv)
     pre = argparse.ArgumentParser(add_help=False)

@@ -72,9 +72,9 @@ run_one() {  # one stage by name
     envs_walker) stage envs_walker 160 python scripts/benchmark_envs.py --domains walker --settings dmc fast --only 10/20 --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-21: today's fast (every body geom vs floor) beside the old one (toes + torso: "4/4, pruned").
     envs_quadruped_floor) stage envs_quadruped_floor 330 python scripts/benchmark_envs.py --domains quadruped --settings fast --only "4/4, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
-    # Small batches are latency-bound: XLA:GPU copies a while loop's predicate to the host every iteration, and
-    # MJX's Newton solver and line search are while loops (several per substep). Command buffers of type WHILE and
-    # CONDITIONAL (CUDA graph conditional nodes) keep those loops on the device. The same B = 1 and 16 rows without
+    # Small batches are latency-bound. MJX's Newton solver and line search are while loops (several per substep),
+    # and without command buffers XLA:GPU decides each iteration on the host; command buffers of type WHILE and
+    # CONDITIONAL (CUDA graph conditional nodes, openxla/xla issue 6973) keep those loops on the device. The same B = 1 and 16 rows without
     # and with them, an unmeasured idea (fifty-third session); a jaxlib that rejects the flag fails the second
     # half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
     envs_cmdbuf) for cb in off on; do
