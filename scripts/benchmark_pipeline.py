@@ -8,7 +8,9 @@
 Every configuration's init and pre-training chunk (E*L frames, one episode per env) are compiled ahead of time
 first, `--compile-workers` at a time; then each configuration runs alone: init, the first chunk (updates only after the
 seed frames, and none at all under URLB's replay rule, `sample_running_episodes=False`, since no episode has
-finished yet), then `--timed-chunks` further chunks, during which E/2 updates run every vector step. frames/s counts the
+finished yet), then `--untimed-chunks` chunks (default 0), then `--timed-chunks` further chunks, during which E/2
+updates run every vector step. At E=1 a chunk is one 1,000-frame episode, inside URLB's 4,000 seed frames until the
+fifth, so pass `--untimed-chunks 3` to time chunks with updates (the table's updates/chunk says). frames/s counts the
 frames of all seeds. The 2M-frame wall time is an extrapolation of the steady state, labelled as such.
 Prints a markdown table last (and writes it to --out).
 """
@@ -60,7 +62,7 @@ def build(cfg):
     return cfg, keys, init, chunk, time.perf_counter() - t
 
 
-def measure(built, timed_chunks):
+def measure(built, timed_chunks, untimed_chunks=0):
     cfg, keys, init, chunk_fn, compile_s = built
     chunk = cfg.pretrain_chunk_frames
     t = time.perf_counter()
@@ -77,8 +79,11 @@ def measure(built, timed_chunks):
     t_first = time.perf_counter() - t
     print(f"  {cfg.method} seeds={cfg.num_seeds} E={cfg.num_envs}: compile {compile_s:.1f}s, init {t_init:.1f}s, "
           f"first chunk ({chunk} frames/seed, updates after the seed frames) {t_first:.1f}s", flush=True)
+    for c in range(1, 1 + untimed_chunks):  # e.g. the rest of the seed frames at E=1
+        ls, m = chunk_fn(ls, jnp.int32(c))
+    jax.block_until_ready(ls)
     t = time.perf_counter()
-    for c in range(1, 1 + timed_chunks):
+    for c in range(1 + untimed_chunks, 1 + untimed_chunks + timed_chunks):
         ls, m = chunk_fn(ls, jnp.int32(c))
     jax.block_until_ready(m)
     # --timed-chunks 0 (a short device call): the first chunk alone; the steady-state columns are nan.
@@ -99,6 +104,8 @@ def main():
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--timed-chunks", type=int, default=1,
                    help="steady chunks to time after the first; 0 times the first chunk alone")
+    p.add_argument("--untimed-chunks", type=int, default=0,
+                   help="chunks to run untimed between the first and the timed ones")
     p.add_argument("--hidden-dim", type=int, default=1024)
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--precision", default="default")
@@ -114,8 +121,9 @@ def main():
                         "before timing any; each one's compile seconds then include the contention")
     p.add_argument("--out", default=None)
     a = p.parse_args()
-    if a.timed_chunks < 0:
-        p.error(f"--timed-chunks must be 0 or more, got {a.timed_chunks}")
+    for name in ("timed_chunks", "untimed_chunks"):
+        if getattr(a, name) < 0:
+            p.error(f"--{name.replace('_', '-')} must be 0 or more, got {getattr(a, name)}")
     cfgs = [_config(a.domain, method, s, a.num_envs, a.hidden_dim, a.batch_size, a.precision, a.physics,
                     a.obs_type, a.replay_capacity, conv) for method in a.methods for s in a.seeds
             for conv in a.conv_impl]
@@ -126,7 +134,7 @@ def main():
           f"({a.compile_workers} at a time)", flush=True)
     rows = []
     for b in built:  # one at a time: no two timings share the device
-        r = measure(b, a.timed_chunks)
+        r = measure(b, a.timed_chunks, a.untimed_chunks)
         print(r, flush=True)
         rows.append(r)
         tables.save(_table(rows, a), a.out)  # after every row, so a stage killed by its time limit keeps them
@@ -143,7 +151,8 @@ def _table(rows, a) -> str:
              for r in rows]
     preamble = (f"device: {jax.devices()[0].device_kind}; {a.obs_type}; physics {a.physics}; E={a.num_envs}; "
                 f"hidden {a.hidden_dim}; batch {a.batch_size}; precision {a.precision}; "
-                f"{a.compile_workers} compiling at a time")
+                f"{a.compile_workers} compiling at a time; {a.untimed_chunks} untimed chunks before the timed"
+                + (f"; XLA_FLAGS={os.environ['XLA_FLAGS']}" if os.environ.get("XLA_FLAGS") else ""))
     return tables.markdown(header, cells, preamble)
 
 
