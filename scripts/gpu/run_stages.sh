@@ -82,11 +82,11 @@ run_one() {  # one stage by name
         stage "envs_cmdbuf_$cb" 170 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2
       done ;;
     # The same idea on the whole E=1 loop (URLB's one env per seed: walker, 10 seeds, one 1,000-frame episode per
-    # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~400 s, an estimate
+    # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~380 s, an estimate
     # (2026-12-20, H200: the E=4 walker pipeline compiled in ~120 s).
     pipe_e1_cmdbuf) for cb in off on; do
         local flags=""; [ "$cb" = on ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
-        stage "pipe_e1_cmdbuf_$cb" 240 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 2 --compile-workers 1
+        stage "pipe_e1_cmdbuf_$cb" 210 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1
       done ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-15 (H200), jaco fast, 4 at a time: 491 s to compile; 46.4 ms/step at B=1, 129 ms at B=16 (so ~33 s at
