@@ -79,7 +79,10 @@ run_one() {  # one stage by name
     # half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
     envs_cmdbuf) for cb in off on; do
         local flags=""; [ "$cb" = on ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
-        stage "envs_cmdbuf_$cb" 170 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2
+        # the off half takes at most half of what is left of the call, so that a short call times both
+        local limit=170 half=$(( (CALL_BUDGET_S - SECONDS) / 2 ))
+        [ "$cb" = off ] && [ "$half" -lt "$limit" ] && limit=$half
+        stage "envs_cmdbuf_$cb" "$limit" env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2
       done ;;
     # The same idea on the whole E=1 loop (URLB's one env per seed: walker, 10 seeds, one 1,000-frame episode per
     # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~380 s, an estimate
