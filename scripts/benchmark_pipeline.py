@@ -103,7 +103,7 @@ def main():
     p.add_argument("--seeds", nargs="+", type=int, default=[1, 10, 100])
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--timed-chunks", type=int, default=1,
-                   help="steady chunks to time after the first; 0 times the first chunk alone")
+                   help="steady chunks to time after the first and the untimed ones; 0 times the first chunk alone")
     p.add_argument("--untimed-chunks", type=int, default=0,
                    help="chunks to run untimed between the first and the timed ones")
     p.add_argument("--hidden-dim", type=int, default=1024)

@@ -12,6 +12,8 @@ export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cach
 # several stages can share one call (the last one gets the remainder; benchmark tables are saved row by row).
 # (timeout's own kill-after and the wheel install come on top; a stage with nothing left gets 1 s.)
 CALL_BUDGET_S=${CALL_BUDGET_S:-555}
+# XLA:GPU command buffers incl. WHILE / CONDITIONAL (CUDA graph conditional nodes): envs_cmdbuf, pipe_e1_cmdbuf
+CMDBUF_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
 budget() { local left=$((CALL_BUDGET_S - SECONDS)); [ "$left" -lt 1 ] && left=1; [ "$1" -lt "$left" ] && echo "$1" || echo "$left"; }
 stage() {  # name, seconds, command...
   local name=$1 limit=$(budget "$2"); shift 2
@@ -78,7 +80,7 @@ run_one() {  # one stage by name
     # and with them, an unmeasured idea (fifty-third session); a jaxlib that rejects the flag fails the second
     # half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
     envs_cmdbuf) for cb in off on; do
-        local flags=""; [ "$cb" = on ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+        local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
         # the off half takes at most half of what is left of the call, so that a short call times both
         local limit=170 half=$(( (CALL_BUDGET_S - SECONDS) / 2 ))
         [ "$cb" = off ] && [ "$half" -lt "$limit" ] && limit=$half
@@ -88,7 +90,7 @@ run_one() {  # one stage by name
     # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~380 s, an estimate
     # (2026-12-20, H200: the E=4 walker pipeline compiled in ~120 s).
     pipe_e1_cmdbuf) for cb in off on; do
-        local flags=""; [ "$cb" = on ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+        local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
         stage "pipe_e1_cmdbuf_$cb" 210 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1
       done ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
