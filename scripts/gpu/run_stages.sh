@@ -86,6 +86,13 @@ run_one() {  # one stage by name
         [ "$cb" = off ] && [ "$half" -lt "$limit" ] && limit=$half
         stage "envs_cmdbuf_$cb" "$limit" env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2
       done ;;
+    # envs_cmdbuf for a call of ~250 s (a session that starts with ~360 s of device time; fifty-fifth session):
+    # walker, the e1_* runs' next domain, at B = 1 and 10 (10 seeds of one env each), each half half of the call.
+    envs_cmdbuf_walker) for cb in off on; do
+        local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
+        local half=$(( (CALL_BUDGET_S - SECONDS) / 2 )); [ "$cb" = on ] && half=170
+        stage "envs_cmdbuf_walker_$cb" "$half" env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains walker --settings fast --batch-sizes 1 10 --steps 20 --repeats 3 --compile-workers 2
+      done ;;
     # The same idea on the whole E=1 loop (URLB's one env per seed: walker, 10 seeds, one 1,000-frame episode per
     # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~380 s, an estimate
     # (2026-12-20, H200: the E=4 walker pipeline compiled in ~120 s).
