@@ -76,9 +76,10 @@ run_one() {  # one stage by name
     envs_quadruped_floor) stage envs_quadruped_floor 330 python scripts/benchmark_envs.py --domains quadruped --settings fast --only "4/4, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 8 ;;
     # Small batches are latency-bound. MJX's Newton solver and line search are while loops (several per substep),
     # and without command buffers XLA:GPU decides each iteration on the host; command buffers of type WHILE and
-    # CONDITIONAL (CUDA graph conditional nodes, openxla/xla issue 6973) keep those loops on the device. The same B = 1 and 16 rows without
-    # and with them, an unmeasured idea (fifty-third session); a jaxlib that rejects the flag fails the second
-    # half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
+    # CONDITIONAL (CUDA graph conditional nodes, openxla/xla issue 6973) were to keep those loops on the device.
+    # The same B = 1 and 16 rows without and with them (fifty-third session). Measured in the fifty-fifth (H100,
+    # walker B = 1 and 10, quadruped B = 1): 6-10% slower with them, not faster. A jaxlib that rejects the flag
+    # fails the second half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
     envs_cmdbuf) for cb in off on; do
         local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
         # the off half takes at most half of what is left of the call, so that a short call times both
@@ -96,6 +97,8 @@ run_one() {  # one stage by name
     # The same idea on the whole E=1 loop (URLB's one env per seed: walker, 10 seeds, one 1,000-frame episode per
     # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~380 s, an estimate
     # (2026-12-20, H200: the E=4 walker pipeline compiled in ~120 s).
+    # pipe_e1: its off half alone (~210 s), since command buffers did not cut the B = 1 step (fifty-fifth session).
+    pipe_e1) stage pipe_e1 210 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1 ;;
     pipe_e1_cmdbuf) for cb in off on; do
         local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
         stage "pipe_e1_cmdbuf_$cb" 210 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1
