@@ -22,6 +22,14 @@ stage() {  # name, seconds, command...
   timeout --signal=INT --kill-after=10 "$limit" "$@" --out "$OUT/$name.md" 2>&1 | tee "$OUT/$name.log"
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
 }
+cmdbuf_halves() {  # name, seconds off, seconds on, command...: the command without, then with CMDBUF_FLAGS
+  local name=$1 off=$2 on=$3; shift 3
+  stage "${name}_off" "$off" env XLA_FLAGS= JAX_ENABLE_COMPILATION_CACHE=false "$@"
+  stage "${name}_on" "$on" env XLA_FLAGS="$CMDBUF_FLAGS" JAX_ENABLE_COMPILATION_CACHE=false "$@"
+}
+# The E=1 walker pipeline (10 seeds, one env each) timed after the 4,000 seed frames: pipe_e1, pipe_e1_cmdbuf
+PIPE_E1=(python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1
+  --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1)
 flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders do not come back from the device)
   (cd "runs/$1" && find . -name "*.csv" -o -name "config.json" | while read -r f; do
     cp "$f" "$OUT/$1__$(echo "${f#./}" | tr / _)"; done)
@@ -80,29 +88,21 @@ run_one() {  # one stage by name
     # The same B = 1 and 16 rows without and with them (fifty-third session). Measured in the fifty-fifth (H100,
     # walker B = 1 and 10, quadruped B = 1): 6-10% slower with them, not faster. A jaxlib that rejects the flag
     # fails the second half alone. ~340 s, an estimate; no compilation cache (its key may not see XLA_FLAGS).
-    envs_cmdbuf) for cb in off on; do
-        local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
-        # the off half takes at most half of what is left of the call, so that a short call times both
-        local limit=170 half=$(( (CALL_BUDGET_S - SECONDS) / 2 ))
-        [ "$cb" = off ] && [ "$half" -lt "$limit" ] && limit=$half
-        stage "envs_cmdbuf_$cb" "$limit" env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2
-      done ;;
+    # The off half takes at most half of what is left of the call, so that a short call times both.
+    envs_cmdbuf) local half=$(( (CALL_BUDGET_S - SECONDS) / 2 ))
+        cmdbuf_halves envs_cmdbuf $(( half < 170 ? half : 170 )) 170 python scripts/benchmark_envs.py \
+          --domains quadruped --settings fast --batch-sizes 1 16 --steps 20 --repeats 3 --compile-workers 2 ;;
     # envs_cmdbuf for a call of ~250 s (a session that starts with ~360 s of device time; fifty-fifth session):
     # walker, the e1_* runs' next domain, at B = 1 and 10 (10 seeds of one env each), each half half of the call.
-    envs_cmdbuf_walker) for cb in off on; do
-        local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
-        local half=$(( (CALL_BUDGET_S - SECONDS) / 2 )); [ "$cb" = on ] && half=170
-        stage "envs_cmdbuf_walker_$cb" "$half" env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_envs.py --domains walker --settings fast --batch-sizes 1 10 --steps 20 --repeats 3 --compile-workers 2
-      done ;;
+    envs_cmdbuf_walker) cmdbuf_halves envs_cmdbuf_walker $(( (CALL_BUDGET_S - SECONDS) / 2 )) 170 \
+          python scripts/benchmark_envs.py --domains walker --settings fast --batch-sizes 1 10 --steps 20 --repeats 3 \
+          --compile-workers 2 ;;
     # The same idea on the whole E=1 loop (URLB's one env per seed: walker, 10 seeds, one 1,000-frame episode per
     # chunk, 500 updates per seed in each steady chunk), whose chunk time bounds the e1_* stages. ~380 s, an estimate
     # (2026-12-20, H200: the E=4 walker pipeline compiled in ~120 s).
     # pipe_e1: its off half alone (~210 s), since command buffers did not cut the B = 1 step (fifty-fifth session).
-    pipe_e1) stage pipe_e1 210 python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1 ;;
-    pipe_e1_cmdbuf) for cb in off on; do
-        local flags=""; [ "$cb" = on ] && flags=$CMDBUF_FLAGS
-        stage "pipe_e1_cmdbuf_$cb" 210 env XLA_FLAGS="$flags" JAX_ENABLE_COMPILATION_CACHE=false python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1 --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1
-      done ;;
+    pipe_e1) stage pipe_e1 210 "${PIPE_E1[@]}" ;;
+    pipe_e1_cmdbuf) cmdbuf_halves pipe_e1_cmdbuf 210 210 "${PIPE_E1[@]}" ;;
     envs_quadruped) stage envs_quadruped 330 python scripts/benchmark_envs.py --domains quadruped --settings dmc fast --only "4/8, pruned" --batch-sizes 1 16 256 4096 --steps 20 --repeats 2 --compile-workers 12 ;;
     # 2026-12-15 (H200), jaco fast, 4 at a time: 491 s to compile; 46.4 ms/step at B=1, 129 ms at B=16 (so ~33 s at
     # B=4096, an extrapolation: hence 3 steps, 1 repeat). If the limit cuts it, send it again on the warm machine:
