@@ -153,6 +153,7 @@ run_one() {  # one stage by name
     # scored 43-70% of the paper that way, learning in steps of 16k frames; docs/RESULTS.md).
     # dmc16_<domain>[_<task>...]: scores_* under dm_control's solver settings (--physics dmc), the paper-scale check
     # of whether `fast` physics costs walker run (2026-12-20: 0.74 of the paper; on CPU dmc and fast were level).
+    # 2026-12-22 (H100, fifty-sixth session): ~100 s per 10k-frame chunk of walker run, so 100k is ~3 calls.
     # f32_<domain>[_<task>...]: scores_* with full float32 matmuls (--ddpg.matmul-precision float32, XLA's HIGHEST).
     # The learner's default precision lets XLA use TF32 tensor cores on the H100/H200 (10-bit mantissa); PyTorch
     # 1.7-1.11 did too on Ampere by default, 1.12 on multiplies in float32, and URLB pins no torch version
