@@ -53,6 +53,7 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py f
 # From-scratch stages: scores_* is E=16 under today's default, urlb16_* E=16 under URLB's finished-episodes-only
 # replay rule (the default before 2026-12-16, ninth session), e1_* URLB's one env per seed. E=1 is latency-bound
 # (quadruped ~4 ms, walker ~8.5 ms per control step), so its 100k frames take more than one call: send it again.
+# 2026-12-22 (H100, fifty-seventh session): e1_walker_run 157-159 s per 10k-frame chunk, so 100k from 0 is 4 calls.
 pre() {  # name, domain, method, seconds, first seed, seeds: 500k-frame pre-training, then fine-tuning its 500k
   # snapshot on the domain's 4 tasks; resumable across calls on the warm machine like the e1_* stages (runs/ is kept
   # while it stays warm).
