@@ -2,8 +2,12 @@
 # Runs benchmark stages on the GPU machine, each under its own time limit, logging to $OUT.
 #   bash scripts/gpu/run_stages.sh STAGE...      (stages are defined below; the tables print last)
 # Each stage's full log is $OUT/<stage>.log and its markdown table $OUT/<stage>.md.
+#   DRY_RUN=1 bash scripts/gpu/run_stages.sh STAGE...   prints each stage's command instead of running it (no GPU
+#   needed; tests/test_gpu_stages.py checks the stage names' flags parse): check a stage name before a device call.
 set -u
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+# In a dry run `timeout LIMIT CMD...` prints CMD (one line, "DRY_RUN:" first) and runs nothing.
+if [ -n "${DRY_RUN:-}" ]; then timeout() { while [[ $1 == --* ]]; do shift; done; echo "DRY_RUN: ${*:2}"; }; fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 # Compiled executables persist in runs/ (git-ignored, kept between calls while the machine stays warm): a stage
 # cut by its limit and sent again skips the compiles that finished (jaco's take ~430 s each on the H200).
@@ -31,6 +35,7 @@ cmdbuf_halves() {  # name, seconds off, seconds on, command...: the command with
 PIPE_E1=(python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1
   --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1)
 flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders do not come back from the device)
+  [ -d "runs/$1" ] || return 0
   (cd "runs/$1" && find . -name "*.csv" -o -name "config.json" | while read -r f; do
     cp "$f" "$OUT/$1__$(echo "${f#./}" | tr / _)"; done)
 }
@@ -68,6 +73,10 @@ pre() {  # name, domain, method, seconds, first seed, seeds: 500k-frame pre-trai
     | tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   flat_csvs "$name"
+}
+stage_tasks() {  # the task part of a stage name -> task names: walk_run -> "walk run"; jaco's keep their
+  # underscores: reach_top_left_reach_bottom_right -> "reach_top_left reach_bottom_right"
+  sed -E 's/reach_(top|bottom)_(left|right)/reach-\1-\2/g' <<< "$1" | tr _ ' ' | tr - _
 }
 seed_group() {  # stage name without its prefix -> "rest first_seed seeds"; a _<seed>x<n> suffix picks seeds
   # seed..seed+n-1, none means all 10 (seed i is the same learner in any batch, so groups add up to a 10-seed run)
@@ -147,6 +156,10 @@ run_one() {  # one stage by name
     # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
+    # Jaco's task names keep their underscores (stage_tasks): scores_jaco_reach_top_left. One jaco task, sized from
+    # its parts (an estimate, MJX 4.1.0 step times, H100): 6,250 control steps at B = 160 (85-107 ms at B = 16-256)
+    # ~625 s, 11 evaluations of 250 steps at B = 100 ~250 s, 50k updates per learner ~200-250 s, compiles ~300-700 s
+    # (envs_jaco's rollout compiled in 235 s): ~1,400-1,800 s, a whole session's device time on one warm machine.
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
@@ -162,7 +175,7 @@ run_one() {  # one stage by name
     # slower per update than TF32 (not yet measured).
     scores_*|urlb16_*|e1_*|dmc16_*|f32_*) IFS=_ read -r kind domain rest <<< "$s"
       local flags=(--num-seeds 10 --replay-capacity 100000)
-      [ -n "$rest" ] && flags+=(--finetune-tasks ${rest//_/ })
+      [ -n "$rest" ] && flags+=(--finetune-tasks $(stage_tasks "$rest"))
       [ "$kind" = urlb16 ] && flags+=(--sample-running-episodes False)
       [ "$kind" = dmc16 ] && flags+=(--physics dmc)
       [ "$kind" = f32 ] && flags+=(--ddpg.matmul-precision float32)
@@ -184,7 +197,7 @@ run_one() {  # one stage by name
     # fine-tuning, so the seeds may run as groups (as pix_*: pre_walker_icm_1x5, then pre_walker_icm_6x5).
     pre_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pre_}")"
       pre "$s" "${rest%%_*}" "${rest#*_}" 570 "$seed" "$seeds" ;;
-    *) echo "unknown stage $s" ;;
+    *) echo "unknown stage $s"; echo "unknown stage $s" >> "$OUT/unknown_stages.txt" ;;
   esac
 }
 # A stage written bg:NAME runs in the background beside the next ones; the call waits for all of them before the
@@ -198,3 +211,4 @@ done
 wait
 echo; echo "##### tables"; cat "$OUT/summary.txt"
 for f in "$OUT"/*.md; do echo "--- $f"; cat "$f"; done
+[ ! -s "$OUT/unknown_stages.txt" ] || { cat "$OUT/unknown_stages.txt"; exit 2; }

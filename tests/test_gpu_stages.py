@@ -1,0 +1,73 @@
+"""scripts/gpu/run_stages.sh in its dry run: each stage name turns into a command whose flags parse and validate,
+so that a device call (scarce) is never spent on a stage name that fails at once."""
+import os
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from envs import jaco, quadruped, walker
+from urlb_jax import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+EPISODE_FRAMES = {"walker": walker.EPISODE_FRAMES, "quadruped": quadruped.EPISODE_FRAMES, "jaco": jaco.EPISODE_FRAMES}
+
+
+def _dry_run(tmp_path, *stages) -> subprocess.CompletedProcess:
+    env = dict(os.environ, DRY_RUN="1", OUT=str(tmp_path))
+    return subprocess.run(["bash", "scripts/gpu/run_stages.sh", *stages], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=60)
+
+
+def _pipeline_configs(stdout: str) -> dict:
+    """{run dir: PipelineConfig} of every finetune.py / pretrain.py command the dry run printed."""
+    configs = {}
+    for line in stdout.splitlines():
+        if not line.startswith("DRY_RUN: python scripts/"):
+            continue
+        argv = shlex.split(line)[3:]  # after "DRY_RUN: python scripts/X.py"
+        if "--snapshot" in argv:  # finetune.py's own flag
+            i = argv.index("--snapshot")
+            del argv[i:i + 2]
+        argv = [a for a in argv if a != "--then-finetune"]  # pretrain.py's own flag
+        cfg, known = cli.parse("test", argv)
+        configs[known.out] = cfg.validate(EPISODE_FRAMES.get(cfg.domain, 1000))  # validate names a bad domain
+    return configs
+
+
+def test_score_stage_names_become_valid_commands(tmp_path):
+    stages = ["scores_jaco_reach_top_left_reach_bottom_right", "scores_walker_walk_run", "e1_walker_flip",
+              "dmc16_walker_run", "f32_walker_run", "urlb16_quadruped", "pix_walker_stand_6x5", "pre_walker_icm_1x5"]
+    result = _dry_run(tmp_path, *stages)
+    assert result.returncode == 0, result.stdout + result.stderr
+    cfgs = _pipeline_configs(result.stdout)
+    assert sorted(cfgs) == sorted(f"runs/{s}" for s in stages)
+    jaco_cfg = cfgs["runs/scores_jaco_reach_top_left_reach_bottom_right"]
+    assert jaco_cfg.tasks == ("reach_top_left", "reach_bottom_right")  # jaco's task names keep their underscores
+    assert cfgs["runs/scores_walker_walk_run"].tasks == ("walk", "run")
+    assert cfgs["runs/e1_walker_flip"].num_envs == 1 and cfgs["runs/scores_walker_walk_run"].num_envs == 16
+    assert cfgs["runs/dmc16_walker_run"].physics == "dmc"
+    assert cfgs["runs/f32_walker_run"].ddpg.matmul_precision == "float32"
+    assert cfgs["runs/urlb16_quadruped"].sample_running_episodes is False
+    assert len(cfgs["runs/urlb16_quadruped"].tasks) == 4
+    pix = cfgs["runs/pix_walker_stand_6x5"]
+    assert (pix.obs_type, pix.tasks, pix.seed, pix.num_seeds) == ("pixels", ("stand",), 6, 5)
+    pre = cfgs["runs/pre_walker_icm_1x5"]
+    assert (pre.method, pre.seed, pre.num_seeds, pre.pretrain_frames) == ("icm", 1, 5, 500_000)
+
+
+def test_unknown_stage_fails_the_call(tmp_path):
+    result = _dry_run(tmp_path, "scores_walker_run", "nonsense")
+    assert result.returncode == 2
+    assert "unknown stage nonsense" in result.stdout
+    assert "DRY_RUN: python scripts/finetune.py" in result.stdout  # the known stage still printed its command
+
+
+@pytest.mark.parametrize("stage, error", [("scores_jaco_reach_top", "unknown tasks"),
+                                          ("scores_walker_sprint", "unknown tasks"),
+                                          ("scores_walkr_run", "unknown domain")])
+def test_bad_stage_name_is_caught_by_the_dry_run(tmp_path, stage, error):
+    result = _dry_run(tmp_path, stage)
+    with pytest.raises(ValueError, match=error):
+        _pipeline_configs(result.stdout)
