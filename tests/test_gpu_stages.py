@@ -14,8 +14,11 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODE_FRAMES = {"walker": walker.EPISODE_FRAMES, "quadruped": quadruped.EPISODE_FRAMES, "jaco": jaco.EPISODE_FRAMES}
 
 
-def _dry_run(tmp_path, *stages) -> subprocess.CompletedProcess:
-    env = dict(os.environ, DRY_RUN="1", OUT=str(tmp_path))
+def _dry_run(tmp_path, *stages, **env_vars) -> subprocess.CompletedProcess:
+    # a cache folder of its own, so that a dry run never touches runs/ of the checkout
+    env = dict(os.environ, DRY_RUN="1", OUT=str(tmp_path), JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
+               CACHE_CARRY_DIR=str(tmp_path / "no_carry"))
+    env.update(env_vars)
     return subprocess.run(["bash", "scripts/gpu/run_stages.sh", *stages], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=60)
 
@@ -71,3 +74,35 @@ def test_bad_stage_name_is_caught_by_the_dry_run(tmp_path, stage, error):
     result = _dry_run(tmp_path, stage)
     with pytest.raises(ValueError, match=error):
         _pipeline_configs(result.stdout)
+
+
+def test_compile_cache_packed_on_one_machine_is_unpacked_on_the_next(tmp_path):
+    """PACK_CACHE=1 packs the compile cache into $OUT; a later call finds it in the carried folder and unpacks it
+    into its own (empty) cache, entry for entry."""
+    first_cache, carried, next_cache = tmp_path / "cache1", tmp_path / "carry", tmp_path / "cache2"
+    first_cache.mkdir()
+    entries = {"jit_finetune_block-abc123": os.urandom(3000), "jit_evaluate-def456": b"x" * 5000}
+    for name, data in entries.items():
+        (first_cache / name).write_bytes(data)
+    out1 = tmp_path / "out1"
+    packed = _dry_run(out1, "scores_walker_run", PACK_CACHE="1", JAX_COMPILATION_CACHE_DIR=str(first_cache),
+                      CACHE_CARRY_DIR=str(carried))
+    assert packed.returncode == 0, packed.stdout + packed.stderr
+    assert "jax cache: 2 entries" in packed.stdout
+    carried.mkdir()
+    (carried / "jax_cache.tar.xz").write_bytes((out1 / "jax_cache.tar.xz").read_bytes())
+    unpacked = _dry_run(tmp_path / "out2", "scores_walker_run", JAX_COMPILATION_CACHE_DIR=str(next_cache),
+                        CACHE_CARRY_DIR=str(carried))
+    assert "unpacked 2 cache entries" in unpacked.stdout
+    assert {p.name: p.read_bytes() for p in next_cache.iterdir()} == entries
+    assert not (tmp_path / "out2" / "jax_cache.tar.xz").exists()  # packed only when asked
+
+
+def test_compile_cache_over_the_size_limit_is_not_kept(tmp_path):
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    (cache / "jit_big-0").write_bytes(os.urandom(4000))
+    result = _dry_run(tmp_path / "out", "scores_walker_run", PACK_CACHE="1", PACK_CACHE_MAX_MIB="0",
+                      JAX_COMPILATION_CACHE_DIR=str(cache), CACHE_CARRY_DIR=str(tmp_path / "none"))
+    assert "over 0 MiB: not kept" in result.stdout
+    assert not (tmp_path / "out" / "jax_cache.tar.xz").exists()

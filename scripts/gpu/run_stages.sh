@@ -12,6 +12,23 @@ export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 # Compiled executables persist in runs/ (git-ignored, kept between calls while the machine stays warm): a stage
 # cut by its limit and sent again skips the compiles that finished (jaco's take ~430 s each on the H200).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
+# The cache can also outlive the machine: PACK_CACHE=1 packs it into $OUT/jax_cache.tar.xz at the end (at most
+# 15 MiB, a file that comes back through $OUT); put that file in .jax_cache_carry/ (git-ignored) here and name it in
+# the next call's carry ([".whl", ".jax_cache_carry"]), and this script unpacks it first, so that a fresh machine
+# skips the compiles a warm one did. Entries are keyed by the GPU model and jaxlib (an H100's do not serve an
+# H200): a miss only recompiles. Not yet measured on the GPU (fifty-eighth session).
+CACHE_CARRY_DIR=${CACHE_CARRY_DIR:-$PWD/.jax_cache_carry}
+mkdir -p "$JAX_COMPILATION_CACHE_DIR"
+for f in "$CACHE_CARRY_DIR"/jax_cache*.tar.xz; do
+  [ -f "$f" ] && tar -xJf "$f" -C "$JAX_COMPILATION_CACHE_DIR" && echo "unpacked $(tar -tJf "$f" | grep -vc '/$') cache entries from $f"
+done
+pack_cache() {  # the compile cache into $OUT/jax_cache.tar.xz if it fits what comes back (16 MiB a file)
+  local tarball="$OUT/jax_cache.tar.xz" max_mib=${PACK_CACHE_MAX_MIB:-15}
+  tar -cJf "$tarball" -C "$JAX_COMPILATION_CACHE_DIR" . || return 0
+  if [ "$(stat -c %s "$tarball")" -gt $((max_mib * 1024 * 1024)) ]; then
+    echo "jax cache: $(du -h "$tarball" | cut -f1) packed, over $max_mib MiB: not kept"; rm -f "$tarball"
+  else echo "jax cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries in $(du -h "$tarball" | cut -f1)"; fi
+}
 # A device call may run 600 s at most: each stage's limit is cut to what is left of CALL_BUDGET_S, so that
 # several stages can share one call (the last one gets the remainder; benchmark tables are saved row by row).
 # (timeout's own kill-after and the wheel install come on top; a stage with nothing left gets 1 s.)
@@ -209,6 +226,7 @@ for s in "$@"; do
   if [[ $s == bg:* ]]; then run_one "${s#bg:}" > "$OUT/${s#bg:}.console" 2>&1 & else run_one "$s"; fi
 done
 wait
+[ -z "${PACK_CACHE:-}" ] || pack_cache
 echo; echo "##### tables"; cat "$OUT/summary.txt"
 for f in "$OUT"/*.md; do echo "--- $f"; cat "$f"; done
 [ ! -s "$OUT/unknown_stages.txt" ] || { cat "$OUT/unknown_stages.txt"; exit 2; }
