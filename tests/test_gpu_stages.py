@@ -3,6 +3,7 @@ so that a device call (scarce) is never spent on a stage name that fails at once
 import os
 import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -106,3 +107,36 @@ def test_compile_cache_over_the_size_limit_is_not_kept(tmp_path):
                       JAX_COMPILATION_CACHE_DIR=str(cache), CACHE_CARRY_DIR=str(tmp_path / "none"))
     assert "over 0 MiB: not kept" in result.stdout
     assert not (tmp_path / "out" / "jax_cache.tar.xz").exists()
+
+
+_COMPILE_PROBE = """
+import jax, jax.numpy as jnp
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.jit(lambda x: jnp.sin(x @ x.T) * 2.0).lower(jnp.ones((8, 8))).compile()
+"""
+
+
+def _compile_probe(cache_dir):
+    # the cache settings run_stages.sh exports (the script's line is checked below)
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache_dir), JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES="none",
+               JAX_PLATFORMS="cpu")
+    subprocess.run([sys.executable, "-c", _COMPILE_PROBE], env=env, check=True, timeout=120)
+
+
+def test_a_carried_cache_hits_under_another_path(tmp_path):
+    """The point of carrying the cache: entries written under one path are hits under another (no new entry is
+    written), which needs jax's XLA caches off (their folder's path is part of every key)."""
+    script = (ROOT / "scripts/gpu/run_stages.sh").read_text()
+    assert "export JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=${JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES:-none}" in script
+    first, second = tmp_path / "machine1" / "runs" / "jax_cache", tmp_path / "machine2" / "repo" / "jax_cache"
+    _compile_probe(first)
+    written = sorted(p.name for p in first.iterdir())
+    assert written
+    out = tmp_path / "out"
+    _dry_run(out, "pipe_e1", PACK_CACHE="1", JAX_COMPILATION_CACHE_DIR=str(first))
+    carried = tmp_path / "carry"
+    carried.mkdir()
+    (carried / "jax_cache.tar.xz").write_bytes((out / "jax_cache.tar.xz").read_bytes())
+    _dry_run(tmp_path / "out2", "pipe_e1", JAX_COMPILATION_CACHE_DIR=str(second), CACHE_CARRY_DIR=str(carried))
+    _compile_probe(second)
+    assert sorted(p.name for p in second.iterdir()) == written  # every compile a hit: nothing new written

@@ -17,6 +17,10 @@ export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cach
 # the next call's carry ([".whl", ".jax_cache_carry"]), and this script unpacks it first, so that a fresh machine
 # skips the compiles a warm one did. Entries are keyed by the GPU model and jaxlib (an H100's do not serve an
 # H200): a miss only recompiles. Not yet measured on the GPU (fifty-eighth session).
+# By default jax puts XLA's per-fusion autotune cache in a folder of the cache dir and that folder's path enters
+# every entry's key, so a cache unpacked under another path would never hit (seen on CPU, jax 0.10.2); without
+# it the key is path-free (the autotune results are inside each cached executable anyway).
+export JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=${JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES:-none}
 CACHE_CARRY_DIR=${CACHE_CARRY_DIR:-$PWD/.jax_cache_carry}
 mkdir -p "$JAX_COMPILATION_CACHE_DIR"
 for f in "$CACHE_CARRY_DIR"/jax_cache*.tar.xz; do
