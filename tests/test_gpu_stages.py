@@ -140,3 +140,8 @@ def test_a_carried_cache_hits_under_another_path(tmp_path):
     _dry_run(tmp_path / "out2", "pipe_e1", JAX_COMPILATION_CACHE_DIR=str(second), CACHE_CARRY_DIR=str(carried))
     _compile_probe(second)
     assert sorted(p.name for p in second.iterdir()) == written  # every compile a hit: nothing new written
+
+
+def test_unknown_stage_of_an_earlier_call_does_not_fail_the_next(tmp_path):
+    assert _dry_run(tmp_path, "nonsense").returncode == 2
+    assert _dry_run(tmp_path, "scores_walker_run").returncode == 0  # same $OUT, as with a local default

@@ -5,7 +5,7 @@
 #   DRY_RUN=1 bash scripts/gpu/run_stages.sh STAGE...   prints each stage's command instead of running it (no GPU
 #   needed; tests/test_gpu_stages.py checks the stage names' flags parse): check a stage name before a device call.
 set -u
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"; rm -f "$OUT/unknown_stages.txt"
 # In a dry run `timeout LIMIT CMD...` prints CMD (one line, "DRY_RUN:" first) and runs nothing.
 if [ -n "${DRY_RUN:-}" ]; then timeout() { while [[ $1 == --* ]]; do shift; done; echo "DRY_RUN: ${*:2}"; }; fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -17,7 +17,8 @@ export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cach
 # the next call's carry ([".whl", ".jax_cache_carry"]), and this script unpacks it first, so that a fresh machine
 # skips the compiles a warm one did. Entries are keyed by the GPU model and jaxlib (an H100's do not serve an
 # H200): a miss only recompiles. $OUT returns at most 8 files: a score stage writes 5 (log, 3 CSVs, summary), so
-# pack with one such stage per call. The carried tree stays under 64 MiB (wheels 27 MB + checkout ~8 MB + 15). Not yet measured on the GPU (fifty-eighth session).
+# pack with one such stage per call. The carried tree stays under 64 MiB (wheels 27 MB + checkout ~8 MB + 15).
+# Not yet measured on the GPU (fifty-eighth session).
 # By default jax puts XLA's per-fusion autotune cache in a folder of the cache dir and that folder's path enters
 # every entry's key, so a cache unpacked under another path would never hit (seen on CPU, jax 0.10.2); without
 # it the key is path-free (the autotune results are inside each cached executable anyway).
