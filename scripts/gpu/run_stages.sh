@@ -26,7 +26,8 @@ export JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=${JAX_PERSISTENT_CACHE_ENABLE_XLA_
 CACHE_CARRY_DIR=${CACHE_CARRY_DIR:-$PWD/.jax_cache_carry}
 mkdir -p "$JAX_COMPILATION_CACHE_DIR"
 for f in "$CACHE_CARRY_DIR"/jax_cache*.tar.xz; do
-  [ -f "$f" ] && tar -xJf "$f" -C "$JAX_COMPILATION_CACHE_DIR" && echo "unpacked $(tar -tJf "$f" | grep -vc '/$') cache entries from $f"
+  [ -f "$f" ] && tar -xJf "$f" -C "$JAX_COMPILATION_CACHE_DIR" \
+    && echo "unpacked $(tar -tJf "$f" | grep -vc '/$') cache entries from $f"
 done
 pack_cache() {  # the compile cache into $OUT/jax_cache.tar.xz if it fits what comes back (16 MiB a file)
   local tarball="$OUT/jax_cache.tar.xz" max_mib=${PACK_CACHE_MAX_MIB:-15}
