@@ -4,6 +4,7 @@ import os
 import shlex
 import subprocess
 import sys
+import tarfile
 from pathlib import Path
 
 import pytest
@@ -89,24 +90,30 @@ def test_compile_cache_packed_on_one_machine_is_unpacked_on_the_next(tmp_path):
     packed = _dry_run(out1, "scores_walker_run", PACK_CACHE="1", JAX_COMPILATION_CACHE_DIR=str(first_cache),
                       CACHE_CARRY_DIR=str(carried))
     assert packed.returncode == 0, packed.stdout + packed.stderr
-    assert "jax cache: 2 entries" in packed.stdout
+    assert "jax cache: 2 of 2 entries kept" in packed.stdout
     carried.mkdir()
-    (carried / "jax_cache.tar.xz").write_bytes((out1 / "jax_cache.tar.xz").read_bytes())
+    (carried / "jax_cache.tar").write_bytes((out1 / "jax_cache.tar").read_bytes())
     unpacked = _dry_run(tmp_path / "out2", "scores_walker_run", JAX_COMPILATION_CACHE_DIR=str(next_cache),
                         CACHE_CARRY_DIR=str(carried))
     assert "unpacked 2 cache entries" in unpacked.stdout
     assert {p.name: p.read_bytes() for p in next_cache.iterdir()} == entries
-    assert not (tmp_path / "out2" / "jax_cache.tar.xz").exists()  # packed only when asked
+    assert not (tmp_path / "out2" / "jax_cache.tar").exists()  # packed only when asked
 
 
-def test_compile_cache_over_the_size_limit_is_not_kept(tmp_path):
+def test_compile_cache_over_the_size_limit_keeps_the_largest_entries_that_fit(tmp_path):
     cache = tmp_path / "cache"
     cache.mkdir()
-    (cache / "jit_big-0").write_bytes(os.urandom(4000))
-    result = _dry_run(tmp_path / "out", "scores_walker_run", PACK_CACHE="1", PACK_CACHE_MAX_MIB="0",
-                      JAX_COMPILATION_CACHE_DIR=str(cache), CACHE_CARRY_DIR=str(tmp_path / "none"))
-    assert "over 0 MiB: not kept" in result.stdout
-    assert not (tmp_path / "out" / "jax_cache.tar.xz").exists()
+    for name, kib in (("jit_train-0", 600), ("jit_eval-1", 300), ("jit_small-2", 200)):
+        (cache / name).write_bytes(os.urandom(kib * 1024))
+    result = _dry_run(tmp_path / "out", "scores_walker_run", PACK_CACHE="1", PACK_CACHE_MAX_MIB="1",
+                      JAX_COMPILATION_CACHE_DIR=str(cache))
+    assert "jax cache: 2 of 3 entries kept, 900 KiB" in result.stdout
+    with tarfile.open(tmp_path / "out" / "jax_cache.tar") as tar:
+        assert sorted(tar.getnames()) == ["jit_eval-1", "jit_train-0"]  # 600 + 300 KiB fit 1 MiB, + 200 would not
+    empty = _dry_run(tmp_path / "out0", "scores_walker_run", PACK_CACHE="1", PACK_CACHE_MAX_MIB="0",
+                     JAX_COMPILATION_CACHE_DIR=str(cache))
+    assert "jax cache: 0 of 3 entries kept" in empty.stdout
+    assert not (tmp_path / "out0" / "jax_cache.tar").exists()
 
 
 _COMPILE_PROBE = """
@@ -136,7 +143,7 @@ def test_a_carried_cache_hits_under_another_path(tmp_path):
     _dry_run(out, "pipe_e1", PACK_CACHE="1", JAX_COMPILATION_CACHE_DIR=str(first))
     carried = tmp_path / "carry"
     carried.mkdir()
-    (carried / "jax_cache.tar.xz").write_bytes((out / "jax_cache.tar.xz").read_bytes())
+    (carried / "jax_cache.tar").write_bytes((out / "jax_cache.tar").read_bytes())
     _dry_run(tmp_path / "out2", "pipe_e1", JAX_COMPILATION_CACHE_DIR=str(second), CACHE_CARRY_DIR=str(carried))
     _compile_probe(second)
     assert sorted(p.name for p in second.iterdir()) == written  # every compile a hit: nothing new written

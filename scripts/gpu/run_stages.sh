@@ -12,7 +12,7 @@ export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 # Compiled executables persist in runs/ (git-ignored, kept between calls while the machine stays warm): a stage
 # cut by its limit and sent again skips the compiles that finished (jaco's take ~430 s each on the H200).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
-# The cache can also outlive the machine: PACK_CACHE=1 packs it into $OUT/jax_cache.tar.xz at the end (at most
+# The cache can also outlive the machine: PACK_CACHE=1 packs it into $OUT/jax_cache.tar at the end (at most
 # 15 MiB, a file that comes back through $OUT); put that file in .jax_cache_carry/ (git-ignored) here and name it in
 # the next call's carry ([".whl", ".jax_cache_carry"]), and this script unpacks it first, so that a fresh machine
 # skips the compiles a warm one did. Entries are keyed by the GPU model and jaxlib (an H100's do not serve an
@@ -25,16 +25,19 @@ export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cach
 export JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=${JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES:-none}
 CACHE_CARRY_DIR=${CACHE_CARRY_DIR:-$PWD/.jax_cache_carry}
 mkdir -p "$JAX_COMPILATION_CACHE_DIR"
-for f in "$CACHE_CARRY_DIR"/jax_cache*.tar.xz; do
-  [ -f "$f" ] && tar -xJf "$f" -C "$JAX_COMPILATION_CACHE_DIR" \
-    && echo "unpacked $(tar -tJf "$f" | grep -vc '/$') cache entries from $f"
+for f in "$CACHE_CARRY_DIR"/jax_cache*.tar; do
+  [ -f "$f" ] && tar -xf "$f" -C "$JAX_COMPILATION_CACHE_DIR" \
+    && echo "unpacked $(tar -tf "$f" | grep -vc '/$') cache entries from $f"
 done
-pack_cache() {  # the compile cache into $OUT/jax_cache.tar.xz if it fits what comes back (16 MiB a file)
-  local tarball="$OUT/jax_cache.tar.xz" max_mib=${PACK_CACHE_MAX_MIB:-15}
-  tar -cJf "$tarball" -C "$JAX_COMPILATION_CACHE_DIR" . || return 0
-  if [ "$(stat -c %s "$tarball")" -gt $((max_mib * 1024 * 1024)) ]; then
-    echo "jax cache: $(du -h "$tarball" | cut -f1) packed, over $max_mib MiB: not kept"; rm -f "$tarball"
-  else echo "jax cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries in $(du -h "$tarball" | cut -f1)"; fi
+pack_cache() {  # the compile cache into $OUT/jax_cache.tar (one file of at most 15 MiB comes back; jax stores
+  # its entries compressed already, so the tar is not): the largest entries first (the longest compiles, as a rule)
+  local max=$(( ${PACK_CACHE_MAX_MIB:-15} * 1024 * 1024 )) total=0 size name kept=()
+  while read -r size name; do
+    [ $((total + size)) -le "$max" ] && { kept+=("$name"); total=$((total + size)); }
+  done < <(cd "$JAX_COMPILATION_CACHE_DIR" && find . -maxdepth 1 -type f -printf '%s %P\n' | sort -rn)
+  echo "jax cache: ${#kept[@]} of $(find "$JAX_COMPILATION_CACHE_DIR" -maxdepth 1 -type f | wc -l) entries kept," \
+    "$((total / 1024)) KiB (at most ${PACK_CACHE_MAX_MIB:-15} MiB)"
+  [ ${#kept[@]} -eq 0 ] || tar -cf "$OUT/jax_cache.tar" -C "$JAX_COMPILATION_CACHE_DIR" "${kept[@]}"
 }
 # A device call may run 600 s at most: each stage's limit is cut to what is left of CALL_BUDGET_S, so that
 # several stages can share one call (the last one gets the remainder; benchmark tables are saved row by row).
