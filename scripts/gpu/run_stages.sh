@@ -4,6 +4,7 @@
 # Each stage's full log is $OUT/<stage>.log and its markdown table $OUT/<stage>.md.
 #   DRY_RUN=1 bash scripts/gpu/run_stages.sh STAGE...   prints each stage's command instead of running it (no GPU
 #   needed; tests/test_gpu_stages.py checks the stage names' flags parse): check a stage name before a device call.
+#   PACK_CACHE=1 bash scripts/gpu/run_stages.sh STAGE   also returns the compile cache for the next machine (below).
 set -u
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"; rm -f "$OUT/unknown_stages.txt"
 # In a dry run `timeout LIMIT CMD...` prints CMD (one line, "DRY_RUN:" first) and runs nothing.
