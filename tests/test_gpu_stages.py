@@ -1,5 +1,6 @@
-"""scripts/gpu/run_stages.sh in its dry run: each stage name turns into a command whose flags parse and validate,
-so that a device call (scarce) is never spent on a stage name that fails at once."""
+"""scripts/gpu/run_stages.sh without a GPU (DRY_RUN=1): each stage name turns into a command whose flags parse and
+validate, so that a device call (scarce) is never spent on a stage name that fails at once; and the compile cache
+packed on one machine (PACK_CACHE=1) is unpacked and hit on the next."""
 import os
 import shlex
 import subprocess
@@ -16,10 +17,10 @@ ROOT = Path(__file__).resolve().parents[1]
 EPISODE_FRAMES = {"walker": walker.EPISODE_FRAMES, "quadruped": quadruped.EPISODE_FRAMES, "jaco": jaco.EPISODE_FRAMES}
 
 
-def _dry_run(tmp_path, *stages, **env_vars) -> subprocess.CompletedProcess:
+def _dry_run(out, *stages, **env_vars) -> subprocess.CompletedProcess:
     # a cache folder of its own, so that a dry run never touches runs/ of the checkout
-    env = dict(os.environ, DRY_RUN="1", OUT=str(tmp_path), JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
-               CACHE_CARRY_DIR=str(tmp_path / "no_carry"))
+    env = dict(os.environ, DRY_RUN="1", OUT=str(out), JAX_COMPILATION_CACHE_DIR=str(out / "jax_cache"),
+               CACHE_CARRY_DIR=str(out / "no_carry"))
     env.update(env_vars)
     return subprocess.run(["bash", "scripts/gpu/run_stages.sh", *stages], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=60)
