@@ -31,7 +31,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from envs import physics_settings  # noqa: E402
+from envs import elliptic_hessian, physics_settings  # noqa: E402
 from envs.base import Env  # noqa: E402
 
 O = physics_settings.Options
@@ -67,6 +67,9 @@ CANDIDATES = {
         "4/8, box proxies": O(4, 8, eulerdamp=False, box_proxies=True),
     },
 }
+
+
+HESSIAN_LABELS = {"blocks": "", "dense": ", MJX dense Hessian"}  # --hessian: after the settings name
 
 
 def _env_available(task: str) -> bool:
@@ -131,13 +134,15 @@ def _speed_table(rows, compile_workers):
     return lines + [f"| {d} | {s} | {b} | {c:.1f} | {m:.3f} | {n:,.0f} | {t:,.0f} |" for d, s, b, c, m, n, t in rows]
 
 
-def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, compile_workers=1, on_rows=None):
+def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, compile_workers=1, on_rows=None,
+          rows=None, label=""):
     """One group per (domain, settings), in order: compile the group's batch sizes, `compile_workers` at a time
     (XLA compiles outside the GIL, so on a many-core host this overlaps the compiles; each one's reported seconds
     then include the contention), then time them one after another, so that no timing shares the device or the
     host with a compile. `on_rows(lines)` runs after each row (the script saves the table there, so a run cut
-    by a time limit keeps the rows it finished)."""
-    rows = []
+    by a time limit keeps the rows it finished). `rows` (appended to) and `label` (after each settings name)
+    let several calls share one table."""
+    rows = [] if rows is None else rows
     for domain in domains:
         for settings, env in _speed_envs(domain, settings_list, candidates):
             jobs = [(domain, settings, env, b) for b in batch_sizes]
@@ -149,7 +154,7 @@ def speed(domains, settings_list, batch_sizes, steps, repeats, candidates=None, 
             for batch, (compiled, state, compile_s) in zip(batch_sizes, built):
                 temp_mb = tables.xla_temp_mb(compiled)  # per-env memory: does a large batch outgrow the device?
                 ms = _time_rollout(compiled, state, steps, repeats)
-                rows.append((domain, settings, batch, compile_s, ms, batch / (ms / 1e3), temp_mb))
+                rows.append((domain, settings + label, batch, compile_s, ms, batch / (ms / 1e3), temp_mb))
                 print(f"{domain} {settings} B={batch}: compile {compile_s:.1f}s, {ms:.3f} ms/step, "
                       f"XLA temp {temp_mb:,.0f} MB", flush=True)
                 if on_rows:
@@ -218,6 +223,9 @@ def main():
                    help="parity: candidates whose name contains one of these; speed: also time these candidates")
     p.add_argument("--compile-workers", type=int, default=1,
                    help="speed: compile this many configurations at once (threads) before timing any")
+    p.add_argument("--hessian", choices=(*elliptic_hessian.HESSIANS, "both"), default="blocks",
+                   help="speed: the Newton Hessian under elliptic cones (jaco): envs/elliptic_hessian.py's "
+                        "(blocks, the default), MJX's own (dense), or both, one after the other")
     p.add_argument("--out", default=None, help="also write the markdown table to this file")
     args = p.parse_args()
     device = jax.devices()[0]
@@ -230,8 +238,13 @@ def main():
     else:
         domains = args.domains or (["walker", "quadruped"] + (["jaco"] if _env_available("jaco_reach_top_left")
                                                               else []))
-        lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only,
-                      args.compile_workers, on_rows=lambda lines: tables.save("\n".join(header + lines), args.out))
+        rows = []
+        for hessian in (["blocks", "dense"] if args.hessian == "both" else [args.hessian]):
+            elliptic_hessian.use(hessian)  # before tracing: the solver looks its gradient function up when traced
+            lines = speed(domains, args.settings, args.batch_sizes, args.steps or 100, args.repeats, args.only,
+                          args.compile_workers, rows=rows, label=HESSIAN_LABELS[hessian],
+                          on_rows=lambda lines: tables.save("\n".join(header + lines), args.out))
+        elliptic_hessian.use("blocks")
     text = "\n".join(header + lines)
     tables.emit(text, args.out)
 

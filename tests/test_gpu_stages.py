@@ -64,21 +64,32 @@ def test_score_stage_names_become_valid_commands(tmp_path):
 
 
 def test_flag_halves_run_the_command_without_then_with_the_flags(tmp_path):
-    result = _dry_run(tmp_path, "envs_jaco_llvm_parallel")
+    result = _dry_run(tmp_path, "envs_cmdbuf")
     assert result.returncode == 0, result.stdout + result.stderr
     runs = [line for line in result.stdout.splitlines() if line.startswith("DRY_RUN: env ")]
     assert len(runs) == 2
     off, on = (shlex.split(line)[2:] for line in runs)
     assert "XLA_FLAGS=" in off and "JAX_ENABLE_COMPILATION_CACHE=false" in off
-    flags = next(a for a in on if a.startswith("XLA_FLAGS=")).split("=", 1)[1].split()
-    assert "--xla_gpu_enable_llvm_module_compilation_parallelism=true" in flags
+    flags = next(a for a in on if a.startswith("XLA_FLAGS=")).split("=", 1)[1].split(",")
+    assert "WHILE" in flags and "CONDITIONAL" in flags
     assert off[off.index("python"):-2] == on[on.index("python"):-2]  # the same command (--out differs)
 
 
-@pytest.mark.parametrize("variable", ["LLVM_PARALLEL_FLAGS", "CMDBUF_FLAGS"])
+def test_jaco_hessian_stage_times_both_hessians_at_the_finetune_batch(tmp_path):
+    result = _dry_run(tmp_path, "envs_jaco_hessian", "profile_jaco")
+    assert result.returncode == 0, result.stdout + result.stderr
+    bench, profile = (shlex.split(line)[1:] for line in result.stdout.splitlines() if line.startswith("DRY_RUN:"))
+    assert bench[bench.index("--hessian") + 1] == "both"
+    for cmd in (bench, profile):
+        sizes = cmd.index("--batch-sizes")
+        assert cmd[sizes + 1:sizes + 3] == ["16", "160"]  # 160: the fine-tune's 10 learners x 16 envs
+
+
+@pytest.mark.parametrize("variable", ["CMDBUF_FLAGS"])
 def test_the_scripts_xla_flags_are_known_to_this_jaxlib(variable):
-    """A misspelt flag aborts jax at start-up ("Unknown flag in XLA_FLAGS"): caught here, not on the device (whose
-    jaxlib is newer; a flag it dropped would still fail there)."""
+    """A misspelt flag aborts jax at start-up ("Unknown flag in XLA_FLAGS"): caught here, not on the device. Its
+    jaxlib is newer (0.11.2 in 2026-12): a flag it dropped still fails there, as the LLVM-parallelism flag
+    did in the sixtieth session."""
     script = (ROOT / "scripts/gpu/run_stages.sh").read_text()
     line = next(x for x in script.splitlines() if x.startswith(f"{variable}="))
     flags = shlex.split(line.split("=", 1)[1])[0]

@@ -70,8 +70,6 @@ CALL_BUDGET_S=${CALL_BUDGET_S:-555}
   "the 10 s kill-after and the wheel install"
 # XLA:GPU command buffers incl. WHILE / CONDITIONAL (CUDA graph conditional nodes): envs_cmdbuf, pipe_e1_cmdbuf
 CMDBUF_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
-# XLA:GPU's LLVM module split into parts compiled in parallel (off by default): envs_jaco_llvm_parallel
-LLVM_PARALLEL_FLAGS="--xla_gpu_enable_llvm_module_compilation_parallelism=true --xla_gpu_force_compilation_parallelism=16"
 budget() { local left=$((CALL_BUDGET_S - SECONDS)); [ "$left" -lt 1 ] && left=1; [ "$1" -lt "$left" ] && echo "$1" || echo "$left"; }
 stage() {  # name, seconds, command...
   local name=$1 limit=$(budget "$2"); shift 2
@@ -177,13 +175,15 @@ run_one() {  # one stage by name
     envs_jaco_pairs) stage envs_jaco_pairs 570 python scripts/benchmark_envs.py --domains jaco --settings fast --only "all robot" --batch-sizes 1 16 --steps 5 --repeats 2 --compile-workers 4 ;;
     # Is jaco's ~430 s GPU compile XLA's GEMM autotuning? One B=16 compile with autotuning off, beside envs_jaco's
     # B=16 row (on CPU the analogous deep-chain blow-up was the fusion emitters: ../shared/MJX.md).
-    # Does XLA's parallel LLVM compilation cut jaco's GPU compiles (the fine-tune's took over 10 min on an H100,
-    # fifty-ninth session)? It is off by default (jax turns it on only with its GPU kernel cache). jaco's B = 16
-    # rollout without, then with it (16 threads, the machine's cores), each compiled from scratch: ~500 s, an
-    # estimate (~200-235 s per compile, H100, 2026-12-15). A jaxlib that rejects the flag fails the second half alone.
-    envs_jaco_llvm_parallel) local half=$(( (CALL_BUDGET_S - SECONDS) / 2 ))
-        flag_halves envs_jaco_llvm_parallel "$half" "$half" "$LLVM_PARALLEL_FLAGS" python scripts/benchmark_envs.py \
-          --domains jaco --settings fast --batch-sizes 16 --steps 3 --repeats 2 ;;
+    # (envs_jaco_llvm_parallel, fifty-ninth session, is gone: the device's jaxlib 0.11.2 rejects
+    # --xla_gpu_enable_llvm_module_compilation_parallelism, "Unknown flag in XLA_FLAGS", sixtieth session.)
+    # Jaco's step on the GPU grew with the batch (H100, sixtieth session: 83 ms at B = 16, 776 ms at B = 160),
+    # most of its device time in MJX's dense elliptic-cone Hessian (scripts/profile_env_step.py). envs_jaco_hessian
+    # times envs/elliptic_hessian.py's block Hessian (the envs default) against MJX's dense one at the fine-tune's
+    # batch (10 learners x 16 envs) and B = 16, two compiles at a time per variant: ~300 s, an estimate (~130 s per
+    # pair of compiles). profile_jaco: the kernels of the default's step at both batches (~170 s).
+    envs_jaco_hessian) stage envs_jaco_hessian 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 160 --steps 3 --repeats 2 --hessian both --compile-workers 2 ;;
+    profile_jaco) stage profile_jaco 300 python scripts/profile_env_step.py --domain jaco --batch-sizes 16 160 --steps 3 --repeats 1 --top 30 ;;
     envs_jaco_autotune0) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0" stage envs_jaco_autotune0 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 --steps 3 --repeats 2 ;;
     render) stage render 150 python scripts/benchmark_render.py ;;
     # jaco alone at the three batch sizes (2026-12-16, H200: the 150 s render stage was cut at jaco B=1024).
