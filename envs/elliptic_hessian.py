@@ -3,10 +3,10 @@
 MJX's `solver._update_gradient` forms, for Newton with elliptic cones, the dense nefc x nefc matrix
 `C = diag(efc_D * active)`, adds each cone's (condim x condim) Hessian into it with one `.at[].add` per
 contact, and returns `H = M + J' C J`. For jaco (112 contacts, nefc = 398) that is 112 scatters into a
-398 x 398 matrix per env at every Newton iteration of every substep; on the GPU each lowers to a fusion that
-rewrites the whole batched matrix, so the step's device time grows with the batch: 83 ms per control step at
-B = 16 and 776 ms at B = 160 on an H100, most of it in those fusions (scripts/profile_env_step.py,
-docs/BENCHMARKS.md, sixtieth session).
+398 x 398 matrix per env at every Newton iteration of every substep. On an H100 jaco's step grew with the batch
+(83 ms per control step at B = 16, 776 ms at B = 160), and its profile's top kernels were dynamic-update-slice
+fusions whose time fits a rewrite of the whole batched matrix per scatter (scripts/profile_env_step.py,
+docs/BENCHMARKS.md, sixtieth session; an inference until stage envs_jaco_hessian times both on the GPU).
 
 The same H without the dense C: `M + J' diag(efc_D * active) J + sum_c J_c' H_c J_c`, where J_c holds the
 condim rows of contact c (static addresses) and H_c is its cone Hessian. Contacts are grouped by condim, so
