@@ -70,6 +70,12 @@ def trace_one_call(compiled, state, log_dir: str) -> str:
     return paths[-1]
 
 
+def _ms_per_step_cells(us_at: dict[int, float], per_batch: dict[int, dict[str, float]], steps: int) -> list[str]:
+    """'ms per control step (share of the batch's device time)' for each batch, in order."""
+    return [f"{us_at.get(b, 0.0) / 1e3 / steps:.3f} ({100 * us_at.get(b, 0.0) / (sum(per_batch[b].values()) or 1.0):.1f}%)"
+            for b in sorted(per_batch)]
+
+
 def kernel_table(per_batch: dict[int, dict[str, float]], steps: int, top: int) -> list[str]:
     """Markdown: the `top` kernels by device time at the largest batch, ms per control step at every batch."""
     batches = sorted(per_batch)
@@ -78,11 +84,7 @@ def kernel_table(per_batch: dict[int, dict[str, float]], steps: int, top: int) -
     head = "| kernel | " + " | ".join(f"B={b} ms/step (share)" for b in batches) + " |"
     lines = [head, "|---|" + "---|" * len(batches)]
     for name in names:
-        cells = []
-        for b in batches:
-            total = sum(per_batch[b].values()) or 1.0
-            us = per_batch[b].get(name, 0.0)
-            cells.append(f"{us / 1e3 / steps:.3f} ({100 * us / total:.1f}%)")
+        cells = _ms_per_step_cells({b: per_batch[b].get(name, 0.0) for b in batches}, per_batch, steps)
         lines.append(f"| `{name[:60]}` | " + " | ".join(cells) + " |")
     totals = [f"{sum(per_batch[b].values()) / 1e3 / steps:.3f}" for b in batches]
     lines.append("| all device events | " + " | ".join(totals) + " |")
@@ -109,11 +111,7 @@ def family_table(per_batch: dict[int, dict[str, float]], steps: int, top: int) -
     lines = ["| kernel family | kernels | " + " | ".join(f"B={b} ms/step (share)" for b in batches) + " |",
              "|---|---|" + "---|" * len(batches)]
     for name in names:
-        cells = []
-        for b in batches:
-            total = sum(per_batch[b].values()) or 1.0
-            us = fams[b].get(name, (0, 0.0))[1]
-            cells.append(f"{us / 1e3 / steps:.3f} ({100 * us / total:.1f}%)")
+        cells = _ms_per_step_cells({b: fams[b].get(name, (0, 0.0))[1] for b in batches}, per_batch, steps)
         lines.append(f"| `{name[:60]}` | {largest[name][0]} | " + " | ".join(cells) + " |")
     return lines
 

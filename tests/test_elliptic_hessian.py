@@ -50,7 +50,7 @@ def _forward(mjx_model, data, hessian: str):
     try:  # a new function each call, so each is traced under the gradient installed now
         return jax.jit(lambda d: jax.vmap(mjx.forward, in_axes=(None, 0))(mjx_model, d))(data)
     finally:
-        elliptic_hessian.install()
+        elliptic_hessian.use("blocks")
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def jaco_contact_data(jaco_env, jaco_contact_states):
 @pytest.fixture(scope="module")
 def forward_by_blocks(jaco_env, jaco_contact_data):
     """jit(vmap(mjx.forward)) of the contact states under the block Hessian (the envs default)."""
-    return jax.jit(jax.vmap(mjx.forward, in_axes=(None, 0)))(jaco_env.mjx_model, jaco_contact_data)
+    return _forward(jaco_env.mjx_model, jaco_contact_data, "blocks")
 
 
 def test_envs_installs_the_block_hessian():
