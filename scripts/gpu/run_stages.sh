@@ -178,8 +178,8 @@ run_one() {  # one stage by name
     # (envs_jaco_llvm_parallel, fifty-ninth session, is gone: the device's jaxlib 0.11.2 rejects
     # --xla_gpu_enable_llvm_module_compilation_parallelism, "Unknown flag in XLA_FLAGS", sixtieth session.)
     # Jaco's step on the GPU grew with the batch (H100, sixtieth session: 83 ms at B = 16, 776 ms at B = 160),
-    # its profile's top kernels, by inference, MJX's dense elliptic-cone Hessian (scripts/profile_env_step.py). envs_jaco_hessian
-    # times envs/elliptic_hessian.py's block Hessian (the envs default) against MJX's dense one at the fine-tune's
+    # its profile's top kernels, by inference, MJX's dense elliptic-cone Hessian (scripts/profile_env_step.py).
+    # envs_jaco_hessian times envs/elliptic_hessian.py's block Hessian (the envs default) against MJX's dense one at the fine-tune's
     # batch (10 learners x 16 envs) and B = 16, two compiles at a time per variant: ~300 s, an estimate (~130 s per
     # pair of compiles). profile_jaco: the kernels of the default's step at both batches (~170 s).
     envs_jaco_hessian) stage envs_jaco_hessian 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 160 --steps 3 --repeats 2 --hessian both --compile-workers 2 ;;
