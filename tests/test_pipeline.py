@@ -179,6 +179,13 @@ def test_stopped_and_resumed_equals_uninterrupted(smoke, tmp_path, monkeypatch):
     np.testing.assert_allclose([r["episode_reward"] for r in rows_b],
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
+    # The resumes compiled nothing: a restored state has a fresh one's shapes and shardings, so each chunk
+    # function holds the one executable of the fixture's run (jit's `_cache_size`, a private counter; a
+    # second entry was a recompile, and on the GPU a miss of the persistent cache too).
+    fns = compiled(cfg)
+    for name in ("pretrain_chunk", "init_finetune", "finetune_train", "evaluate"):
+        assert getattr(fns, name)._cache_size() == 1, name
+
     # Sent again once finished (as a GPU stage is, until it reports rc=0): both phases restore their last
     # checkpoint, run nothing and return the same results.
     assert run.run_pretrain(cfg, str(tmp_path), progress=False) == {}

@@ -91,6 +91,13 @@ def split_cli(argv: list[str]) -> tuple[dict, list[str]]:
 
 
 # ---------------------------------------------------------------------------- the learner layout
+def learner_sharding(devices=None) -> NamedSharding:
+    """Axis 0 (the learners) over a 1-D mesh of `devices` (default: every device of every process), in
+    process-major order so that each process owns one contiguous block of the batch."""
+    devices = sorted(jax.devices() if devices is None else devices, key=lambda d: (d.process_index, d.id))
+    return NamedSharding(Mesh(np.asarray(devices), (AXIS,)), PartitionSpec(AXIS))
+
+
 @dataclasses.dataclass(frozen=True)
 class Layout:
     """`num_learners` learners (padded to `num_padded`) over a 1-D mesh of `devices`."""
@@ -103,12 +110,9 @@ class Layout:
 
     @classmethod
     def create(cls, num_learners: int, devices=None, log: bool = True) -> Layout:
-        devices = list(jax.devices() if devices is None else devices)
-        # process-major order, so each process owns one contiguous block of the batch
-        devices.sort(key=lambda d: (d.process_index, d.id))
-        n = len(devices)
+        sharding = learner_sharding(devices)
+        n = sharding.mesh.size
         padded = -(-num_learners // n) * n
-        sharding = NamedSharding(Mesh(np.asarray(devices), (AXIS,)), PartitionSpec(AXIS))
         rows = sorted(i for idx in sharding.addressable_devices_indices_map((padded,)).values()
                       for i in range(*idx[0].indices(padded)))
         lo, hi = (rows[0], rows[-1] + 1) if rows else (0, 0)

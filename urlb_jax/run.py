@@ -54,29 +54,40 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
     """The Pipeline and its jitted, vmapped entry points for a config, built once per process (so
     repeated runs of one config, e.g. a resume or the tests, reuse the compiled functions)."""
     pipe = Pipeline(cfg)
-    evaluate = jax.jit(jax.vmap(pipe.evaluate))
+    # Every output is a learner batch, laid out as distributed.Layout places and restores one. Left to
+    # XLA, init's outputs came out replicated (on one device) and a chunk's partly so, so that a state
+    # restored from a checkpoint differed from a fresh one in its shardings: a resume compiled every
+    # chunk function again, under keys the persistent cache did not have (GPU, 2026-12-23: ~3 min of
+    # a jaco resume), and the chunk after it once more.
+    learners = distributed.learner_sharding()
     # Donating the learner state (replay included) saves a copy on accelerators. On XLA:CPU, a
     # donated chunk call was seen to hang (waiting on its outputs, no thread running) after earlier
     # runs in the same process, so CPU does not donate; its state is small there.
     donate = () if jax.default_backend() == "cpu" else 0
+
+    def jit(fn, donate_argnums=()):
+        return jax.jit(fn, out_shardings=learners, donate_argnums=donate_argnums)
+
+    evaluate = jit(jax.vmap(pipe.evaluate))
+    finetune_train = jit(jax.vmap(pipe.finetune_train, in_axes=(0, None)), donate)
     return SimpleNamespace(
         pipe=pipe,
-        init_pretrain=jax.jit(jax.vmap(pipe.init_pretrain)),
-        pretrain_chunk=jax.jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate_argnums=donate),
-        init_finetune=jax.jit(jax.vmap(pipe.init_finetune)),
-        init_scratch=jax.jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k))),
-        finetune_block=_train_then_evaluate(
-            jax.jit(jax.vmap(pipe.finetune_train, in_axes=(0, None)), donate_argnums=donate), evaluate),
+        init_pretrain=jit(jax.vmap(pipe.init_pretrain)),
+        pretrain_chunk=jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate),
+        init_finetune=jit(jax.vmap(pipe.init_finetune)),
+        init_scratch=jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k))),
+        finetune_train=finetune_train,
+        finetune_block=_train_then_evaluate(finetune_train, evaluate, jit),
         evaluate=evaluate,
     )
 
 
-def _train_then_evaluate(train, evaluate):
+def _train_then_evaluate(train, evaluate, jit):
     """vmap(Pipeline.finetune_block) as two compiled calls, training then evaluation, so that the evaluation
     compiles once for the step-0 evaluation and every block's (one MJX rollout fewer to compile: the smoke
     preset's evaluate takes 21.5 s of XLA:CPU compile on 2 cores). The eval key is split off the learner's
     key as Pipeline.finetune_block does."""
-    split = jax.jit(jax.vmap(lambda k: tuple(jax.random.split(k))))
+    split = jit(jax.vmap(lambda k: tuple(jax.random.split(k))))
 
     def block(ls, b):
         ls, metrics = train(ls, b)

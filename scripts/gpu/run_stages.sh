@@ -180,8 +180,8 @@ run_one() {  # one stage by name
     # Jaco's step on the GPU grew with the batch (H100, sixtieth session: 83 ms at B = 16, 776 ms at B = 160),
     # its profile's top kernels, by inference, MJX's dense elliptic-cone Hessian (scripts/profile_env_step.py).
     # envs_jaco_hessian times envs/elliptic_hessian.py's block Hessian (the envs default) against MJX's dense one at the fine-tune's
-    # batch (10 learners x 16 envs) and B = 16, two compiles at a time per variant: ~300 s, an estimate (~130 s per
-    # pair of compiles). profile_jaco: the kernels of the default's step at both batches (~170 s).
+    # batch (10 learners x 16 envs) and B = 16, two compiles at a time per variant (2026-12-23, H100: 259 s; B = 160
+    # 54.9 against 771.1 ms). profile_jaco: the kernels of the default's step at both batches (~170 s).
     envs_jaco_hessian) stage envs_jaco_hessian 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 160 --steps 3 --repeats 2 --hessian both --compile-workers 2 ;;
     profile_jaco) stage profile_jaco 300 python scripts/profile_env_step.py --domain jaco --batch-sizes 16 160 --steps 3 --repeats 1 --top 30 ;;
     envs_jaco_autotune0) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0" stage envs_jaco_autotune0 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 --steps 3 --repeats 2 ;;
@@ -224,8 +224,9 @@ run_one() {  # one stage by name
     # ~625 s, 11 evaluations of 250 steps at B = 100 ~250 s, 50k updates per learner ~200-250 s, compiles ~300-700 s
     # (envs_jaco's rollout compiled in 235 s): ~1,400-1,800 s, a whole session's device time on one warm machine.
 # Measured 2026-12-22 (fifty-ninth session, H100): the compiles alone took over 10 min (init ~1 min, evaluation
-# ~3 min, the training block more than 5.8 min, unfinished when killed), so send it with PACK_CACHE=1 and carry the
-# returned tars (.jax_cache_carry/jax_cache*.tar) to later sessions until every compile hits the cache.
+# ~3 min, the training block more than 5.8 min, unfinished when killed), and the step at B = 160 was 771 ms under
+# MJX's dense Hessian. 2026-12-23 (sixty-first session, H100, block Hessian): ~3.8 min of compiles, then 70-72 s per
+# 10k-frame chunk: 100k frames from cold is two calls on one warm machine (the second resumes).
     # The floor is the learner: 50k updates per learner, ~0.27 ms per learner-update at 10 seeds (MJX.md, H100).
     # e1_<domain>_<task>[_<task>]: the E=1 counterpart of scores_* (walker/quadruped task names), e.g.
     # e1_quadruped_stand_walk twice in a row on a warm machine (~60-70 s per 10k-frame chunk, an estimate).
