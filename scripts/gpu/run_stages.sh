@@ -88,6 +88,21 @@ cmdbuf_halves() { local name=$1 off=$2 on=$3; shift 3; flag_halves "$name" "$off
 # The E=1 walker pipeline (10 seeds, one env each) timed after the 4,000 seed frames: pipe_e1, pipe_e1_cmdbuf
 PIPE_E1=(python scripts/benchmark_pipeline.py --domain walker --methods none --seeds 10 --num-envs 1
   --replay-capacity 100000 --untimed-chunks 3 --timed-chunks 1 --compile-workers 1)
+# EXPLAIN_CACHE=1: jax logs each persistent-cache miss and hit, and each compile (a cache load included) with its
+# time, into the stage's log; the resumable stages then summarise them (a resume whose cache works misses none, and
+# its loads are short), and the warnings stay out of the tail shown (jax's logger lines and indented ones; the log
+# in $OUT keeps all).
+TAIL_DROP="it/s\|frame/s"
+[ -z "${EXPLAIN_CACHE:-}" ] || { export JAX_EXPLAIN_CACHE_MISSES=1 JAX_LOG_COMPILES=1
+  TAIL_DROP="$TAIL_DROP\|^WARNING:jax\._src\|^  "; }
+cache_misses() {  # run name: its log's persistent-cache misses by module, its hits, and its compiles over 1 s
+  [ -n "${EXPLAIN_CACHE:-}" ] || return 0
+  local log="$OUT/$1.log"
+  { echo "--- $1 persistent-cache misses: $(grep -o "CACHE MISS for '[^']*'" "$log" | cut -d"'" -f2 | sort | uniq -c \
+      | sort -rn | awk '{printf "%s x%s, ", $2, $1}')hits: $(grep -c "Persistent compilation cache hit" "$log")"
+    grep -o "Finished XLA compilation of .* in [0-9.]* sec" "$log" | awk '$NF == "sec" && $(NF-1) > 1 {
+      printf "    compile or cache load over 1 s: %s %.1f s\n", $5, $(NF-1)}'; } | tee -a "$OUT/summary.txt"
+}
 flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders do not come back from the device)
   [ -d "runs/$1" ] || return 0
   (cd "runs/$1" && find . -name "*.csv" -o -name "config.json" | while read -r f; do
@@ -105,8 +120,9 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py f
   local t0=$SECONDS
   timeout --signal=INT --kill-after=10 "$limit" python scripts/finetune.py --domain "$domain" --method none \
     --snapshot 0 --num-envs "$envs" --checkpoint-every-chunks 1 --time-limit-s $((limit - 15)) \
-    "$@" --out "runs/$name" 2>&1 | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+    "$@" --out "runs/$name" 2>&1 | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "$TAIL_DROP" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
+  cache_misses "$name"
   flat_csvs "$name"
 }
 # From-scratch stages: scores_* is E=16 under today's default, urlb16_* E=16 under URLB's finished-episodes-only
@@ -124,8 +140,9 @@ pre() {  # name, domain, method, seconds, first seed, seeds: 500k-frame pre-trai
     --method "$method" --seed "$seed" --num-seeds "$seeds" --pretrain-frames 500000 --snapshots 100000 500000 \
     --finetune-snapshots 500000 --replay-capacity 500000 --checkpoint-every-chunks 1 \
     --time-limit-s $((limit - 15)) --out "runs/$name" 2>&1 \
-    | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "it/s\|frame/s" | tail -45
+    | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "$TAIL_DROP" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
+  cache_misses "$name"
   flat_csvs "$name"
 }
 stage_tasks() {  # the task part of a stage name -> task names: walk_run -> "walk run"; jaco's keep their
@@ -185,6 +202,9 @@ run_one() {  # one stage by name
     envs_jaco_hessian) stage envs_jaco_hessian 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 160 --steps 3 --repeats 2 --hessian both --compile-workers 2 ;;
     profile_jaco) stage profile_jaco 300 python scripts/profile_env_step.py --domain jaco --batch-sizes 16 160 --steps 3 --repeats 1 --top 30 ;;
     envs_jaco_autotune0) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0" stage envs_jaco_autotune0 570 python scripts/benchmark_envs.py --domains jaco --settings fast --batch-sizes 16 --steps 3 --repeats 2 ;;
+    # Does a resume in a new process load its compiled functions from the persistent cache (sixty-second session:
+    # the GPU's jaco resumes spent ~2 min more in their first chunk than a steady one; the CPU's wrote no entry)?
+    resume_cache_check) stage resume_cache_check 300 python scripts/gpu/resume_cache_check.py --workdir "$OUT/rcc" ;;
     render) stage render 150 python scripts/benchmark_render.py ;;
     # jaco alone at the three batch sizes (2026-12-16, H200: the 150 s render stage was cut at jaco B=1024).
     render_jaco) stage render_jaco 240 python scripts/benchmark_render.py --domains jaco --batches 1 64 1024 ;;
@@ -240,13 +260,16 @@ run_one() {  # one stage by name
     # 1.7-1.11 did too on Ampere by default, 1.12 on multiplies in float32, and URLB pins no torch version
     # (conda_env.yml: cudatoolkit 11.1, mid-2021). The third suspect for walker run's gap (thirty-eighth session);
     # slower per update than TF32 (not yet measured).
-    scores_*|urlb16_*|e1_*|dmc16_*|f32_*) IFS=_ read -r kind domain rest <<< "$s"
-      local flags=(--num-seeds 10 --replay-capacity 100000)
+    # e<E>_<domain>[_<task>...]: the same at E envs per seed (e4_jaco_reach_top_left: jaco at E=1 is ~100k control
+    # steps of ~39 ms, over an hour of device time; E=4 a quarter of the steps, at the same update-to-data ratio).
+    scores_*|urlb16_*|e[0-9]*_*|dmc16_*|f32_*) IFS=_ read -r kind domain rest <<< "$s"
+      local flags=(--num-seeds 10 --replay-capacity 100000) envs=16
+      [[ $kind =~ ^e([0-9]+)$ ]] && envs=${BASH_REMATCH[1]}
       [ -n "$rest" ] && flags+=(--finetune-tasks $(stage_tasks "$rest"))
       [ "$kind" = urlb16 ] && flags+=(--sample-running-episodes False)
       [ "$kind" = dmc16 ] && flags+=(--physics dmc)
       [ "$kind" = f32 ] && flags+=(--ddpg.matmul-precision float32)
-      finetune_from_scratch "$s" "$domain" "$([ "$kind" = e1 ] && echo 1 || echo 16)" 570 "${flags[@]}" ;;
+      finetune_from_scratch "$s" "$domain" "$envs" 570 "${flags[@]}" ;;
     # pix_<domain>_<task>[_<seed>x<n>]: issue 5's DrQ-v2 pixel score, from scratch, 100k frames, one task (paper-pixels
     # preset: E=8, batch 256; the replay holds all 50k transitions, 112 episode slots of single uint8 frames, ~1.2 GB
     # per seed). A 10-seed task is ~2,000 s of updates (499 frames/s, H200, thirty-first session): more than one
