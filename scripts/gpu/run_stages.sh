@@ -260,8 +260,8 @@ run_one() {  # one stage by name
     # 1.7-1.11 did too on Ampere by default, 1.12 on multiplies in float32, and URLB pins no torch version
     # (conda_env.yml: cudatoolkit 11.1, mid-2021). The third suspect for walker run's gap (thirty-eighth session);
     # slower per update than TF32 (not yet measured).
-    # e<E>_<domain>[_<task>...]: the same at E envs per seed (e4_jaco_reach_top_left: jaco at E=1 is ~100k control
-    # steps of ~39 ms, over an hour of device time; E=4 a quarter of the steps, at the same update-to-data ratio).
+    # e<E>_<domain>[_<task>...]: the same at E envs per seed, e.g. e8_jaco_reach_top_left (jaco at E=1 is 100k control
+    # steps of ~39 ms, over an hour of device time; E=8 is 12,500, at the same update-to-data ratio).
     scores_*|urlb16_*|e[0-9]*_*|dmc16_*|f32_*) IFS=_ read -r kind domain rest <<< "$s"
       local flags=(--num-seeds 10 --replay-capacity 100000) envs=16
       [[ $kind =~ ^e([0-9]+)$ ]] && envs=${BASH_REMATCH[1]}
