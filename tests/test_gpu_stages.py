@@ -44,7 +44,8 @@ def _pipeline_configs(stdout: str) -> dict:
 
 def test_score_stage_names_become_valid_commands(tmp_path):
     stages = ["scores_jaco_reach_top_left_reach_bottom_right", "scores_walker_walk_run", "e1_walker_flip",
-              "dmc16_walker_run", "f32_walker_run", "urlb16_quadruped", "pix_walker_stand_6x5", "pre_walker_icm_1x5"]
+              "e8_jaco_reach_top_left", "dmc16_walker_run", "f32_walker_run", "urlb16_quadruped",
+              "pix_walker_stand_6x5", "pre_walker_icm_1x5"]
     result = _dry_run(tmp_path, *stages)
     assert result.returncode == 0, result.stdout + result.stderr
     cfgs = _pipeline_configs(result.stdout)
@@ -53,6 +54,8 @@ def test_score_stage_names_become_valid_commands(tmp_path):
     assert jaco_cfg.tasks == ("reach_top_left", "reach_bottom_right")  # jaco's task names keep their underscores
     assert cfgs["runs/scores_walker_walk_run"].tasks == ("walk", "run")
     assert cfgs["runs/e1_walker_flip"].num_envs == 1 and cfgs["runs/scores_walker_walk_run"].num_envs == 16
+    assert (cfgs["runs/e8_jaco_reach_top_left"].num_envs, cfgs["runs/e8_jaco_reach_top_left"].tasks) == \
+        (8, ("reach_top_left",))
     assert cfgs["runs/dmc16_walker_run"].physics == "dmc"
     assert cfgs["runs/f32_walker_run"].ddpg.matmul_precision == "float32"
     assert cfgs["runs/urlb16_quadruped"].sample_running_episodes is False
@@ -235,3 +238,34 @@ def test_a_carried_cache_hits_under_another_path(tmp_path):
 def test_unknown_stage_of_an_earlier_call_does_not_fail_the_next(tmp_path):
     assert _dry_run(tmp_path, "nonsense").returncode == 2
     assert _dry_run(tmp_path, "scores_walker_run").returncode == 0  # same $OUT, as with a local default
+
+
+def test_explain_cache_summarises_the_stage_log(tmp_path):
+    """EXPLAIN_CACHE=1, run for real with a stand-in `python` that prints jax's cache log lines: the stage's summary
+    lists its misses by module, its hits and its compiles over 1 s, and the tail shown leaves jax's lines out."""
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    (fake / "python").write_text("""#!/bin/sh
+echo "explain=$JAX_EXPLAIN_CACHE_MISSES log=$JAX_LOG_COMPILES"
+echo "WARNING:jax._src.compiler:PERSISTENT COMPILATION CACHE MISS for 'jit_finetune_train' with key 'k1'"
+echo "WARNING:jax._src.compiler:Persistent compilation cache hit for 'jit_evaluate' with key 'k2'"
+echo "WARNING:jax._src.dispatch:Finished XLA compilation of jit(finetune_train) in 63.2 sec"
+echo "WARNING:jax._src.dispatch:Finished XLA compilation of jit(evaluate) in 0.5 sec"
+echo "  never seen function:"
+""")
+    (fake / "python").chmod(0o755)
+    out = tmp_path / "out"
+    out.mkdir()
+    env = dict(os.environ, OUT=str(out), EXPLAIN_CACHE="1", PATH=f"{fake}:{os.environ['PATH']}",
+               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"), CACHE_CARRY_DIR=str(tmp_path / "no_carry"))
+    result = subprocess.run(["bash", "scripts/gpu/run_stages.sh", "scores_walker_run"], cwd=ROOT, env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = (out / "summary.txt").read_text()
+    assert "scores_walker_run persistent-cache misses: jit_finetune_train x1, hits: 1" in summary
+    assert "compile or cache load over 1 s: jit(finetune_train) 63.2 s" in summary
+    assert "jit(evaluate)" not in summary  # 0.5 s: not over 1 s
+    assert "explain=1 log=1" in result.stdout  # the stage ran with jax's logging on
+    shown = result.stdout.split("=== scores_walker_run rc=")[0]
+    assert "WARNING:jax" not in shown and "never seen function" not in shown  # kept out of the tail shown
+    assert "CACHE MISS for 'jit_finetune_train'" in (out / "scores_walker_run.log").read_text()  # the log has all
