@@ -95,12 +95,12 @@ PIPE_E1=(python scripts/benchmark_pipeline.py --domain walker --methods none --s
 TAIL_DROP="it/s\|frame/s"
 [ -z "${EXPLAIN_CACHE:-}" ] || { export JAX_EXPLAIN_CACHE_MISSES=1 JAX_LOG_COMPILES=1
   TAIL_DROP="$TAIL_DROP\|^WARNING:jax\._src\|^  "; }
-cache_misses() {  # run name: its log's persistent-cache misses by module, its hits, and its compiles over 1 s
+cache_report() {  # run name: its log's persistent-cache misses by module, its hits, and its compiles over 1 s
   [ -n "${EXPLAIN_CACHE:-}" ] || return 0
   local log="$OUT/$1.log"
   { echo "--- $1 persistent-cache misses: $(grep -o "CACHE MISS for '[^']*'" "$log" | cut -d"'" -f2 | sort | uniq -c \
       | sort -rn | awk '{printf "%s x%s, ", $2, $1}')hits: $(grep -c "Persistent compilation cache hit" "$log")"
-    grep -o "Finished XLA compilation of .* in [0-9.]* sec" "$log" | awk '$NF == "sec" && $(NF-1) > 1 {
+    grep -o "Finished XLA compilation of .* in [0-9.]* sec" "$log" | awk '$(NF-1) > 1 {
       printf "    compile or cache load over 1 s: %s %.1f s\n", $5, $(NF-1)}'; } | tee -a "$OUT/summary.txt"
 }
 flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders do not come back from the device)
@@ -122,7 +122,7 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py f
     --snapshot 0 --num-envs "$envs" --checkpoint-every-chunks 1 --time-limit-s $((limit - 15)) \
     "$@" --out "runs/$name" 2>&1 | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "$TAIL_DROP" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
-  cache_misses "$name"
+  cache_report "$name"
   flat_csvs "$name"
 }
 # From-scratch stages: scores_* is E=16 under today's default, urlb16_* E=16 under URLB's finished-episodes-only
@@ -142,7 +142,7 @@ pre() {  # name, domain, method, seconds, first seed, seeds: 500k-frame pre-trai
     --time-limit-s $((limit - 15)) --out "runs/$name" 2>&1 \
     | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "$TAIL_DROP" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
-  cache_misses "$name"
+  cache_report "$name"
   flat_csvs "$name"
 }
 stage_tasks() {  # the task part of a stage name -> task names: walk_run -> "walk run"; jaco's keep their
