@@ -180,11 +180,11 @@ def test_stopped_and_resumed_equals_uninterrupted(smoke, tmp_path, monkeypatch):
                                [float(r["episode_reward"]) for r in ref], rtol=1e-5, atol=1e-4)
 
     # The resumes compiled nothing: a restored state has a fresh one's shapes and shardings, so each chunk
-    # function holds the one executable of the fixture's run (jit's `_cache_size`, a private counter; a
-    # second entry was a recompile, and on the GPU a miss of the persistent cache too).
+    # function holds the one executable of the fixture's run (run.CompiledAlone keeps one per argument
+    # signature; a second was a recompile, and on the GPU a miss of the persistent cache too).
     fns = compiled(cfg)
-    for name in ("pretrain_chunk", "init_finetune", "finetune_train", "evaluate"):
-        assert getattr(fns, name)._cache_size() == 1, name
+    for name in ("pretrain_chunk", "finetune_train", "evaluate"):
+        assert getattr(fns, name).num_compiled == 1, name
 
     # Sent again once finished (as a GPU stage is, until it reports rc=0): both phases restore their last
     # checkpoint, run nothing and return the same results.
@@ -373,3 +373,18 @@ def test_pipeline_samples_under_the_configs_replay_rules():
             slot, idx = replay.sample_indices(buf, key, c.ddpg.batch_size, c.ddpg.nstep, running)
             np.testing.assert_array_equal(got.skill, meta[slot, idx if fix else idx - 1])
             assert running == bool((np.asarray(slot) >= E).any())  # the running slots are E..2E-1
+
+
+def test_entry_points_compile_to_one_module_whatever_was_traced_first():
+    """run.CompiledAlone: jaco's evaluation lowered after its training chunk is another module (so another
+    persistent-cache key) than lowered first, as a fresh run and a resume order them; lowered alone it is the
+    same module either way. (Walker's modules do not depend on the order; jaco's mesh collisions do.)"""
+    cfg = config.smoke(domain="jaco", method="none", finetune_tasks=("reach_top_left",))
+    fns = run.compiled(cfg)
+    keys = seed_keys(cfg)
+    state = jax.eval_shape(fns.init_scratch, jnp.zeros((cfg.num_seeds,), jnp.int32), keys)
+    first = fns.evaluate.lower_alone(state, keys).as_text()
+    fns.finetune_train.lower_alone(state, jnp.int32(0))  # a resume's first trace (after the init's)
+    after_the_chunk = fns.evaluate.lower(state, keys).as_text()  # then its evaluation's, not cleared
+    assert after_the_chunk != first, "jax no longer lowers by trace history: run.CompiledAlone can go"
+    assert fns.evaluate.lower_alone(state, keys).as_text() == first

@@ -49,6 +49,43 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
         checkpoint.write_text_atomic(path, _csv_text(rows, columns))
 
 
+class CompiledAlone:
+    """A jitted entry point, compiled ahead of time on its first call with jax's in-memory caches cleared just
+    before it is traced. jax lowers a nested jitted function (jnp.where's, inside jnp.remainder, say) once per
+    traced function object and numbers the copies, and those objects come from caches that whatever the process
+    traced earlier filled: jaco's evaluation lowered after its training chunk gave another module than lowered
+    first (function names and two duplicated `_where`s; `tests/test_pipeline.py`), so another persistent-cache
+    key. A fresh run traces the evaluation first (the step-0 one), a resume the chunk first, so every GPU resume
+    compiled both again (jaco, H200, 2026-12-23: 73 + 65 s). Cleared first, each module depends on itself alone.
+    One executable per argument signature (shapes, dtypes, shardings). Other jitted functions lose their
+    in-memory executables at each clear (the inits, run once, and small helpers; the persistent cache stays).
+    Under a jax transformation (eval_shape, vmap) it is the plain jitted function."""
+
+    def __init__(self, jitted):
+        self.jitted = jitted
+        self._executables: dict = {}
+
+    @property
+    def num_compiled(self) -> int:
+        return len(self._executables)
+
+    def lower_alone(self, *args):
+        jax.clear_caches()
+        return self.jitted.lower(*args)
+
+    def lower(self, *args):
+        return self.jitted.lower(*args)
+
+    def __call__(self, *args):
+        leaves, tree = jax.tree.flatten(args)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self.jitted(*args)
+        signature = (tree, tuple((jax.typeof(x), getattr(x, "sharding", None)) for x in leaves))
+        if signature not in self._executables:
+            self._executables[signature] = self.lower_alone(*args).compile()
+        return self._executables[signature](*args)
+
+
 @functools.lru_cache(maxsize=8)
 def compiled(cfg: PipelineConfig) -> SimpleNamespace:
     """The Pipeline and its jitted, vmapped entry points for a config, built once per process (so
@@ -68,12 +105,14 @@ def compiled(cfg: PipelineConfig) -> SimpleNamespace:
     def jit(fn, donate_argnums=()):
         return jax.jit(fn, out_shardings=learners, donate_argnums=donate_argnums)
 
-    evaluate = jit(jax.vmap(pipe.evaluate))
-    finetune_train = jit(jax.vmap(pipe.finetune_train, in_axes=(0, None)), donate)
+    # The functions called again and again (and so the ones a resume must find in the persistent cache)
+    # are compiled alone; the inits run once per process.
+    evaluate = CompiledAlone(jit(jax.vmap(pipe.evaluate)))
+    finetune_train = CompiledAlone(jit(jax.vmap(pipe.finetune_train, in_axes=(0, None)), donate))
     return SimpleNamespace(
         pipe=pipe,
         init_pretrain=jit(jax.vmap(pipe.init_pretrain)),
-        pretrain_chunk=jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate),
+        pretrain_chunk=CompiledAlone(jit(jax.vmap(pipe.pretrain_chunk, in_axes=(0, None)), donate)),
         init_finetune=jit(jax.vmap(pipe.init_finetune)),
         init_scratch=jit(jax.vmap(lambda t, k: pipe.init_finetune(None, t, k))),
         finetune_train=finetune_train,

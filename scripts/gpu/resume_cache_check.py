@@ -22,6 +22,8 @@ from pathlib import Path
 
 PHASE = """
 import sys
+from urlb_jax import xla_flags
+xla_flags.set_defaults()  # before jax's first computation; on CPU, jaco compiles for ages without it
 from urlb_jax import config, run
 cfg = config.smoke(domain=sys.argv[1], method="none", num_seeds=2, checkpoint_every_chunks=1,
                    finetune_tasks=(config.DOMAINS[sys.argv[1]][0],))
