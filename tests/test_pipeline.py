@@ -378,7 +378,7 @@ def test_pipeline_samples_under_the_configs_replay_rules():
 def test_entry_points_compile_to_one_module_whatever_was_traced_first():
     """run.CompiledAlone: jaco's evaluation lowered after its training chunk is another module (so another
     persistent-cache key) than lowered first, as a fresh run and a resume order them; lowered alone it is the
-    same module either way. (Walker's modules do not depend on the order; jaco's mesh collisions do.)"""
+    same module either way. (Walker's modules do not depend on the order; jaco's, likely its mesh collisions, do.)"""
     cfg = config.smoke(domain="jaco", method="none", finetune_tasks=("reach_top_left",))
     fns = run.compiled(cfg)
     keys = seed_keys(cfg)

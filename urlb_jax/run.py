@@ -51,9 +51,9 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
 
 class CompiledAlone:
     """A jitted entry point, compiled ahead of time on its first call with jax's in-memory caches cleared just
-    before it is traced. jax lowers a nested jitted function (jnp.where's, inside jnp.remainder, say) once per
-    traced function object and numbers the copies, and those objects come from caches that whatever the process
-    traced earlier filled: jaco's evaluation lowered after its training chunk gave another module than lowered
+    before it is traced. jax seems to lower a nested jitted function (jnp.where's, inside jnp.remainder, say) once
+    per traced jaxpr and number the copies, with which call sites share one set by what earlier traces left in its
+    caches (not traced further): jaco's evaluation lowered after its training chunk gave another module than lowered
     first (function names and two duplicated `_where`s; `tests/test_pipeline.py`), so another persistent-cache
     key. A fresh run traces the evaluation first (the step-0 one), a resume the chunk first, so every GPU resume
     compiled both again (jaco, H200, 2026-12-23: 73 + 65 s). Cleared first, each module depends on itself alone.
