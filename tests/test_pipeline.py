@@ -375,6 +375,22 @@ def test_pipeline_samples_under_the_configs_replay_rules():
             assert running == bool((np.asarray(slot) >= E).any())  # the running slots are E..2E-1
 
 
+def test_compiled_alone_clears_before_lowering_and_keeps_one_executable_per_signature(monkeypatch):
+    """run.CompiledAlone's mechanics on a tiny function (the jaco order hazard itself: the slow test below)."""
+    clears = []
+    real_clear = jax.clear_caches
+    monkeypatch.setattr(jax, "clear_caches", lambda: (clears.append(1), real_clear()))
+    f = run.CompiledAlone(jax.jit(lambda x: x * 2.0))
+    np.testing.assert_array_equal(f(jnp.ones(3)), 2.0 * np.ones(3))
+    f(jnp.zeros(3))  # same signature: the kept executable
+    assert (f.num_compiled, len(clears)) == (1, 1)
+    f(jnp.ones(4))  # another shape: compiled alone again
+    assert (f.num_compiled, len(clears)) == (2, 2)
+    assert jax.eval_shape(f, jnp.ones(5)).shape == (5,)  # under a transformation: the plain jit
+    assert (f.num_compiled, len(clears)) == (2, 2)
+
+
+@pytest.mark.slow  # traces jaco's evaluation three times and its training block once (~2.5 min on 2 CPU cores)
 def test_entry_points_compile_to_one_module_whatever_was_traced_first():
     """run.CompiledAlone: jaco's evaluation lowered after its training chunk is another module (so another
     persistent-cache key) than lowered first, as a fresh run and a resume order them; lowered alone it is the
