@@ -3,6 +3,8 @@
 CPU; tests/conftest.py sets XLA_FLAGS=--xla_cpu_use_fusion_emitters=false (jaco's depth-12 chain) where jaxlib knows it.
 Every jitted function is built once (module fixtures) and vmapped over all starts.
 """
+import sys
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -286,3 +288,48 @@ def test_mjx_model_in_contact_is_closer_to_dm_control_than_no_contacts():
     names = list(models)  # mesh, hand-only, box proxies, contacts off
     assert err[names[0]] < 0.7 * err[names[3]], err
     assert err[names[1]] == err[names[0]], err
+
+
+@pytest.mark.slow  # compiles its own batched step (~80 s) and runs 250 closed-loop steps on the host: ~3 min
+def test_scripted_reach_scores_alike_in_mjx_and_dm_control():
+    """scripts/jaco_scripted_reach.py from one bank start per task: a closed-loop reach that ends with the fingers at
+    the brick (aim 1.5 cm above its bottom centre), where the contact changes act. In both simulators every task is
+    reached, and the MJX env's episode return is dm_control's (each simulator runs the controller on its own state)."""
+    script = _load_script("jaco_scripted_reach")
+    env = envs.make("jaco_reach_top_left")  # the default settings ("fast")
+    bank = jaco.load_bank()
+    qpos, qvel, task_ids = bank["qpos"][:, 0], bank["qvel"][:, 0], np.arange(len(jaco.TASKS))
+    ctl = script.Controller(aim_height=0.015)
+    dm_ret, dm_dist, _ = map(np.asarray, zip(*[script.dm_control_episode(task, q, v, ctl)
+                                             for task, q, v in zip(jaco.TASKS, qpos, qvel)]))
+    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
+    mjx_ret, mjx_dist, _ = script.mjx_episodes(env, qpos, qvel, task_ids, ctl, jax.jit(jax.vmap(env.step)), reset_fn)
+    # Returns of 250 steps: reward ~1 from the step the pinch site is within 5 cm, so > 150 is there within 4 s.
+    assert np.all(dm_ret > 150) and np.all(dm_dist < 0.05), (dm_ret, dm_dist)
+    assert np.all(mjx_dist < 0.05), mjx_dist
+    np.testing.assert_allclose(mjx_ret, dm_ret, atol=2.0)
+
+
+def test_scripted_reach_names_the_valid_start_counts(monkeypatch):
+    script = _load_script("jaco_scripted_reach")
+    monkeypatch.setattr(sys, "argv", ["jaco_scripted_reach.py", "--starts", "0"])
+    with pytest.raises(SystemExit, match=r"--starts must be in 1\.\.256"):
+        script.main()
+
+
+def test_scripted_push_moves_the_brick_less_without_noslip():
+    """scripts/jaco_scripted_reach.py --no-mjx --model-changes, 2 starts per task, fingers against the brick (MuJoCo C
+    only): dm_control's noslip makes the hand carry the brick further; MJX has no noslip, so the MJX model pushes it
+    less (docs/ENVIRONMENTS.md, "A scripted reach"), while the 32-vertex hulls alone barely change the push."""
+    script = _load_script("jaco_scripted_reach")
+    bank = jaco.load_bank()
+    qpos, qvel = bank["qpos"][:, :2].reshape(8, -1), bank["qvel"][:, :2].reshape(8, -1)
+    ctl = script.Controller(aim_height=0.015)
+    models = script.model_change_models()
+    brick0 = np.stack([ctl.kinematics(q)[2] for q in qpos])
+    names = ("dm_control model", "(alone) noslip_iterations 5 -> 0", "(alone) maxhullvert 32 on all meshes")
+    ends = {name: np.stack([script.c_episode(models[name], q, v, ctl) for q, v in zip(qpos, qvel)]) for name in names}
+    pushed = {name: float(np.linalg.norm(end - brick0, axis=-1).mean()) for name, end in ends.items()}
+    ref, no_noslip, hulls = pushed.values()
+    assert ref > 0.01 and no_noslip < 0.6 * ref, pushed
+    assert abs(hulls - ref) < 0.3 * ref, pushed
