@@ -333,3 +333,51 @@ def test_scripted_push_moves_the_brick_less_without_noslip():
     ref, no_noslip, hulls = pushed.values()
     assert ref > 0.01 and no_noslip < 0.6 * ref, pushed
     assert abs(hulls - ref) < 0.3 * ref, pushed
+
+
+def test_noise_exploration_names_the_valid_policies(monkeypatch):
+    script = _load_script("jaco_noise_exploration")
+    with pytest.raises(ValueError, match="valid: gauss, uniform, actor"):
+        script.noise_actions("pink", 0.2, n=1, steps=2, nu=9, seed=0)
+    monkeypatch.setattr(sys, "argv", ["jaco_noise_exploration.py", "--policy", "gauss", "pink"])
+    with pytest.raises(SystemExit, match="unknown --policy pink; valid: gauss, uniform, actor"):
+        script.main()
+    monkeypatch.setattr(sys, "argv", ["jaco_noise_exploration.py", "--starts", "1"])
+    with pytest.raises(SystemExit, match=r"--starts must be in 2\.\.256"):
+        script.main()
+
+
+def test_noise_actions_are_urlb_acting_noise():
+    """gauss: N(0, std) clipped to [-1, 1] (DDPG's acting noise around a zero actor); uniform: the seed frames'."""
+    script = _load_script("jaco_noise_exploration")
+    g = script.noise_actions("gauss", 0.2, n=64, steps=250, nu=9, seed=0)
+    u = script.noise_actions("uniform", 0.2, n=64, steps=250, nu=9, seed=0)
+    assert g.shape == u.shape == (64, 250, 9)
+    assert np.abs(g).max() <= 1.0 and abs(g.std() - 0.2) < 0.005 and abs(g.mean()) < 0.005
+    assert np.abs(u).max() <= 1.0 and abs(u.std() - 1 / np.sqrt(3)) < 0.01
+    np.testing.assert_array_equal(g, script.noise_actions("gauss", 0.2, n=64, steps=250, nu=9, seed=0))
+    # actor: the same draws, unclipped, to be added to the actor's mean before the clip
+    a = script.noise_actions("actor", 0.2, n=64, steps=250, nu=9, seed=0)
+    np.testing.assert_array_equal(np.clip(a, -1, 1), g)
+
+
+@pytest.mark.slow  # compiles its own batched step (~85 s) and runs 2 x 250 steps of B = 8 on the host: ~4 min
+def test_noise_exploration_is_alike_in_mjx_and_dm_control():
+    """scripts/jaco_noise_exploration.py, 2 bank starts per task: under DDPG's acting noise around a zero actor the
+    two simulators run the same episodes (away from contact); under the actor at its random init plus that noise
+    the hand comes as near the brick in MJX as in dm_control."""
+    script = _load_script("jaco_noise_exploration")
+    env = envs.make("jaco_reach_top_left")  # the default settings ("fast")
+    bank = jaco.load_bank()
+    task_ids = np.repeat(np.arange(len(jaco.TASKS)), 2)
+    qpos, qvel = bank["qpos"][:, :2].reshape(8, -1), bank["qvel"][:, :2].reshape(8, -1)
+    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
+    step_fn = jax.jit(jax.vmap(env.step))
+    dist = script.Distance()
+    results = {policy: script.run_policy(policy, 0.2, 0, env, step_fn, reset_fn, qpos, qvel, task_ids, dist)[0]
+               for policy in ("gauss", "actor")}  # each [B, 3]: return, nearest distance m, steps within 10 cm
+    dm, mx = results["gauss"]
+    np.testing.assert_allclose(mx[:, 1], dm[:, 1], atol=1e-3)  # the same episodes: nearest distance within 1 mm
+    np.testing.assert_allclose(mx[:, 0], dm[:, 0], atol=0.05)
+    dm, mx = results["actor"]
+    assert abs(mx[:, 1].mean() - dm[:, 1].mean()) < 0.02, (dm[:, 1], mx[:, 1])
