@@ -301,6 +301,15 @@ def load_bank(path: str = BANK_PATH) -> dict[str, np.ndarray]:
     return bank
 
 
+def bank_starts(bank: dict[str, np.ndarray], per_task: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first per_task states of every task, task-major -> qpos [4 n, 16], qvel [4 n, 15], task ids [4 n]."""
+    if not 1 <= per_task <= bank["qpos"].shape[1]:
+        raise ValueError(f"per_task {per_task}: the bank has 1..{bank['qpos'].shape[1]} states per task")
+    qpos = bank["qpos"][:, :per_task].reshape(-1, bank["qpos"].shape[-1])
+    qvel = bank["qvel"][:, :per_task].reshape(-1, bank["qvel"].shape[-1])
+    return qpos, qvel, np.repeat(np.arange(len(TASKS)), per_task)
+
+
 def load_dm_control_model(maxhullvert: int | None = None, box_proxies: bool = False) -> mujoco.MjModel:
     """dm_control's compiled MjModel of the task (identical for the 4 tasks: only the reset differs).
 

@@ -193,9 +193,7 @@ def main() -> None:
     bad = [x for x in a.policy if x not in POLICIES]
     if bad:
         raise SystemExit(f"unknown --policy {', '.join(bad)}; valid: {', '.join(POLICIES)}")
-    task_ids = np.repeat(np.arange(len(jaco.TASKS)), n)
-    qpos = bank["qpos"][:, :n].reshape(-1, bank["qpos"].shape[-1])
-    qvel = bank["qvel"][:, :n].reshape(-1, bank["qvel"].shape[-1])
+    qpos, qvel, task_ids = jaco.bank_starts(bank, n)
 
     env = envs.make("jaco_reach_top_left", settings=a.settings)
     reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))

@@ -183,9 +183,7 @@ def main() -> None:
     n = a.starts
     if not 1 <= n <= bank["qpos"].shape[1]:
         raise SystemExit(f"--starts must be in 1..{bank['qpos'].shape[1]} (the bank's states per task)")
-    task_ids = np.repeat(np.arange(len(jaco.TASKS)), n)
-    qpos = bank["qpos"][:, :n].reshape(-1, bank["qpos"].shape[-1])
-    qvel = bank["qvel"][:, :n].reshape(-1, bank["qvel"].shape[-1])
+    qpos, qvel, task_ids = jaco.bank_starts(bank, n)
 
     about = (f"{n} bank starts per task, 250 control steps; {datetime.date.today()}, MuJoCo {mujoco.__version__}, "
              f"jax {jax.__version__} ({jax.devices()[0].platform}).")

@@ -322,8 +322,7 @@ def test_scripted_push_moves_the_brick_less_without_noslip():
     only): dm_control's noslip makes the hand carry the brick further; MJX has no noslip, so the MJX model pushes it
     less (docs/ENVIRONMENTS.md, "A scripted reach"), while the 32-vertex hulls alone barely change the push."""
     script = _load_script("jaco_scripted_reach")
-    bank = jaco.load_bank()
-    qpos, qvel = bank["qpos"][:, :2].reshape(8, -1), bank["qvel"][:, :2].reshape(8, -1)
+    qpos, qvel, _ = jaco.bank_starts(jaco.load_bank(), 2)
     ctl = script.Controller(aim_height=0.015)
     models = script.model_change_models()
     brick0 = np.stack([ctl.kinematics(q)[2] for q in qpos])
@@ -368,9 +367,7 @@ def test_noise_exploration_is_alike_in_mjx_and_dm_control():
     the hand comes as near the brick in MJX as in dm_control."""
     script = _load_script("jaco_noise_exploration")
     env = envs.make("jaco_reach_top_left")  # the default settings ("fast")
-    bank = jaco.load_bank()
-    task_ids = np.repeat(np.arange(len(jaco.TASKS)), 2)
-    qpos, qvel = bank["qpos"][:, :2].reshape(8, -1), bank["qvel"][:, :2].reshape(8, -1)
+    qpos, qvel, task_ids = jaco.bank_starts(jaco.load_bank(), 2)
     reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
     step_fn = jax.jit(jax.vmap(env.step))
     dist = script.Distance()
@@ -381,3 +378,13 @@ def test_noise_exploration_is_alike_in_mjx_and_dm_control():
     np.testing.assert_allclose(mx[:, 0], dm[:, 0], atol=0.05)
     dm, mx = results["actor"]
     assert abs(mx[:, 1].mean() - dm[:, 1].mean()) < 0.02, (dm[:, 1], mx[:, 1])
+
+
+def test_bank_starts_are_task_major_and_name_the_valid_counts():
+    bank = jaco.load_bank()
+    qpos, qvel, task_ids = jaco.bank_starts(bank, 3)
+    assert qpos.shape == (12, 16) and qvel.shape == (12, 15)
+    np.testing.assert_array_equal(task_ids, np.repeat(np.arange(4), 3))
+    np.testing.assert_array_equal(qpos[4], bank["qpos"][1, 1])  # task 1, its second state
+    with pytest.raises(ValueError, match=r"1\.\.256 states per task"):
+        jaco.bank_starts(bank, 0)
