@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import copy
 import os
+import time
 
 import jax
 import jax.numpy as jnp
@@ -308,6 +309,20 @@ def bank_starts(bank: dict[str, np.ndarray], per_task: int) -> tuple[np.ndarray,
     qpos = bank["qpos"][:, :per_task].reshape(-1, bank["qpos"].shape[-1])
     qvel = bank["qvel"][:, :per_task].reshape(-1, bank["qvel"].shape[-1])
     return qpos, qvel, np.repeat(np.arange(len(TASKS)), per_task)
+
+
+def jit_bank_rollout(env, qpos: np.ndarray, qvel: np.ndarray, task_ids: np.ndarray):
+    """Batched reset-from-state and step of `env`, jit-compiled at the starts' batch B -> (reset_fn, step_fn, s).
+
+    reset_fn(qpos [B, nq], qvel [B, nv], task_ids [B]) -> states; step_fn(states, actions [B, nu]). Compiled here,
+    at B (another batch size would compile again); s is the compile's wall seconds.
+    """
+    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
+    step_fn = jax.jit(jax.vmap(env.step))
+    t0 = time.time()
+    states = reset_fn(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32), jnp.asarray(task_ids))
+    jax.block_until_ready(step_fn(states, jnp.zeros((len(qpos), env.action_size))))
+    return reset_fn, step_fn, time.time() - t0
 
 
 def load_dm_control_model(maxhullvert: int | None = None, box_proxies: bool = False) -> mujoco.MjModel:

@@ -196,12 +196,8 @@ def main() -> None:
     qpos, qvel, task_ids = jaco.bank_starts(bank, n)
 
     env = envs.make("jaco_reach_top_left", settings=a.settings)
-    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
-    step_fn = jax.jit(jax.vmap(env.step))
-    t0 = time.time()  # compile at the batch the episodes run at
-    jax.block_until_ready(step_fn(reset_fn(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32),
-                                           jnp.asarray(task_ids)), jnp.zeros((len(qpos), env.action_size))))
-    print(f"compile (B={len(qpos)}) {time.time() - t0:.0f} s", flush=True)
+    reset_fn, step_fn, compile_s = jaco.jit_bank_rollout(env, qpos, qvel, task_ids)
+    print(f"compile (B={len(qpos)}) {compile_s:.0f} s", flush=True)
 
     dist = Distance()
     rows = []

@@ -210,12 +210,8 @@ def mjx_rows(aims: list[float], settings: str, qpos: np.ndarray, qvel: np.ndarra
              task_ids: np.ndarray) -> list[list[str]]:
     """Table 1: per aim and task, dm_control's composer env against the MJX env from the same starts."""
     env = envs.make("jaco_reach_top_left", settings=settings)
-    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
-    step_fn = jax.jit(jax.vmap(env.step))
-    t0 = time.time()  # compile at the batch the episodes run at (another batch size would compile again)
-    jax.block_until_ready(step_fn(reset_fn(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32),
-                                           jnp.asarray(task_ids)), jnp.zeros((len(qpos), env.action_size))))
-    print(f"compile (B={len(qpos)}) {time.time() - t0:.0f} s", flush=True)
+    reset_fn, step_fn, compile_s = jaco.jit_bank_rollout(env, qpos, qvel, task_ids)
+    print(f"compile (B={len(qpos)}) {compile_s:.0f} s", flush=True)
     se = lambda x: x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")  # noqa: E731
     rows = []
     for aim in aims:

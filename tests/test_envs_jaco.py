@@ -302,8 +302,8 @@ def test_scripted_reach_scores_alike_in_mjx_and_dm_control():
     ctl = script.Controller(aim_height=0.015)
     dm_ret, dm_dist, _ = map(np.asarray, zip(*[script.dm_control_episode(task, q, v, ctl)
                                              for task, q, v in zip(jaco.TASKS, qpos, qvel)]))
-    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
-    mjx_ret, mjx_dist, _ = script.mjx_episodes(env, qpos, qvel, task_ids, ctl, jax.jit(jax.vmap(env.step)), reset_fn)
+    reset_fn, step_fn, _ = jaco.jit_bank_rollout(env, qpos, qvel, task_ids)  # the scripts' compiled pair
+    mjx_ret, mjx_dist, _ = script.mjx_episodes(env, qpos, qvel, task_ids, ctl, step_fn, reset_fn)
     # Returns of 250 steps: reward ~1 from the step the pinch site is within 5 cm, so > 150 is there within 4 s.
     assert np.all(dm_ret > 150) and np.all(dm_dist < 0.05), (dm_ret, dm_dist)
     assert np.all(mjx_dist < 0.05), mjx_dist
