@@ -368,8 +368,7 @@ def test_noise_exploration_is_alike_in_mjx_and_dm_control():
     script = _load_script("jaco_noise_exploration")
     env = envs.make("jaco_reach_top_left")  # the default settings ("fast")
     qpos, qvel, task_ids = jaco.bank_starts(jaco.load_bank(), 2)
-    reset_fn = jax.jit(jax.vmap(lambda q, v, t: env.reset_from(q, v, task_id=t)))
-    step_fn = jax.jit(jax.vmap(env.step))
+    reset_fn, step_fn, _ = jaco.jit_bank_rollout(env, qpos, qvel, task_ids)  # the script's compiled pair
     dist = script.Distance()
     results = {policy: script.run_policy(policy, 0.2, 0, env, step_fn, reset_fn, qpos, qvel, task_ids, dist)[0]
                for policy in ("gauss", "actor")}  # each [B, 3]: return, nearest distance m, steps within 10 cm
