@@ -32,8 +32,19 @@ CAT_ORDER = (*ev.CATEGORIES, "all", ev.BASELINE)
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("results_dir", type=Path)
-    p.add_argument("--out", type=Path, default=None, help="default RESULTS_DIR/report_<obs_type>")
+    p.add_argument(
+        "results_dirs",
+        type=Path,
+        nargs="+",
+        metavar="RESULTS_DIR",
+        help="folders (or results.csv files) read together, e.g. one task's seed groups from several sessions",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="default RESULTS_DIR/report_<obs_type> (required for several)",
+    )
     p.add_argument("--obs-type", default="states", choices=("states", "pixels"))
     p.add_argument("--reps", type=int, default=50_000, help="bootstrap resamples for the CIs")
     p.add_argument("--profile-reps", type=int, default=2000, help="resamples for the profile CIs")
@@ -44,7 +55,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="the paper's CSV; default reference/paper_scores_<obs_type>.csv",
     )
     p.add_argument("--seed", type=int, default=0)
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.out is None and len(args.results_dirs) > 1:
+        p.error(
+            f"pass --out: {len(args.results_dirs)} results folders were given, so there is no default"
+        )
+    return args
 
 
 # ------------------------------------------------------------------------------------------------
@@ -572,12 +588,13 @@ def plot_profiles(groups, out: Path, reps: int, seed: int) -> tuple[Path, list[d
 def main(argv=None) -> str:
     args = parse_args(argv)
     t0 = time.time()
-    out = args.out or args.results_dir / f"report_{args.obs_type}"
+    out = args.out or args.results_dirs[0] / f"report_{args.obs_type}"
     out.mkdir(parents=True, exist_ok=True)
-    results = ev.load_results(args.results_dir)
+    where = ", ".join(f"`{d}`" for d in args.results_dirs)
+    results = ev.load_results(args.results_dirs)
     results = results[results["obs_type"] == args.obs_type]
     if len(results) == 0:
-        raise SystemExit(f"no {args.obs_type} rows under {args.results_dir}")
+        raise SystemExit(f"no {args.obs_type} rows under {where}")
     final = ev.final_scores(results)
     cells = ev.per_task(final)
     paper_path = find_paper(args)
@@ -640,7 +657,7 @@ def main(argv=None) -> str:
     n_runs = len(final)
     report = [
         f"# URLB report ({args.obs_type})\n\n",
-        f"{n_runs} runs from `{args.results_dir}`: methods "
+        f"{n_runs} runs from {where}: methods "
         f"{', '.join(sorted(set(final['method'].tolist()), key=ev.method_order))}; "
         f"{len(set(zip(final['domain'].tolist(), final['task'].tolist(), strict=True)))} tasks. "
         "The score of a run is its eval at its last fine-tuning frame (normally 100k).\n\n",

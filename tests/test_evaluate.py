@@ -284,6 +284,32 @@ def _write_run(path, rows):
         w.writerows(rows)
 
 
+def test_seed_groups_in_several_folders_make_one_cell(tmp_path, capsys):
+    """One task's seeds run as groups in different sessions' folders are read together: report.py takes several
+    folders (one cell of all their seeds); a folder given with a folder inside it is read once; the same seed in
+    two of the folders is refused; several folders and no --out is a clear error."""
+    cell = ["pixels", "walker", "stand", "random_init", 0]
+    _write_run(tmp_path / "day1" / "seeds_1_2", [cell + [s, 100_000, 100.0 * s] for s in (1, 2)])
+    _write_run(tmp_path / "day2" / "seed_3", [cell + [3, 100_000, 600.0]])
+    folders = [tmp_path / "day1", tmp_path / "day2", tmp_path / "day1" / "seeds_1_2"]
+    res = ev.load_results(folders)
+    assert sorted(res["seed"].tolist()) == [1, 2, 3]
+    out = tmp_path / "report"
+    _report().main([*map(str, folders), "--out", str(out), "--obs-type", "pixels", "--reps", "50"])
+    with open(out / "per_task.csv") as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert row["n_seeds"] == "3" and float(row["mean"]) == pytest.approx(300.0)
+    with pytest.raises(SystemExit):
+        _report().parse_args([str(tmp_path / "day1"), str(tmp_path / "day2")])
+    assert "pass --out: 2 results folders" in capsys.readouterr().err
+    _write_run(tmp_path / "day3" / "seed_2_again", [cell + [2, 100_000, 50.0]])
+    with pytest.raises(ValueError, match="'seed': 2.*is in both "):
+        ev.load_results([tmp_path / "day1", tmp_path / "day3"])
+    with pytest.raises(FileNotFoundError, match="no results.csv under .*empty"):
+        (tmp_path / "empty").mkdir()
+        ev.load_results([tmp_path / "day1", tmp_path / "empty"])
+
+
 def test_compare_runs_table(tmp_path):
     """scripts/compare_runs.py: mean ± s.e. per run at every frame, "–" where a run has no eval."""
     spec = importlib.util.spec_from_file_location(

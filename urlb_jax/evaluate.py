@@ -65,8 +65,9 @@ CELL_KEY = ("obs_type", "pretrain_frames", "domain", "task", "method")
 # ------------------------------------------------------------------------------------------------
 # Results files
 # ------------------------------------------------------------------------------------------------
-def load_results(path: str | Path) -> np.ndarray:
-    """Reads every `results.csv` under `path` (recursively; `path` may also be one CSV file).
+def load_results(path: str | Path | Sequence[str | Path]) -> np.ndarray:
+    """Reads every `results.csv` under `path` (recursively; `path` may also be one CSV file, or a list of folders
+    and files, e.g. the seed groups of one task run in different sessions).
 
     Returns:
         A structured array of dtype `RESULT_DTYPE`, one row per evaluation. Extra columns are
@@ -75,10 +76,16 @@ def load_results(path: str | Path) -> np.ndarray:
     Raises ValueError when one evaluation (run key and frame) appears twice, e.g. the same seed fine-tuned
     on the same task in two folders: counted twice it would shrink the error bars.
     """
-    path = Path(path)
-    files = [path] if path.is_file() else sorted(path.rglob("results.csv"))
-    if not files:
-        raise FileNotFoundError(f"no results.csv under {path}")
+    paths = [Path(path)] if isinstance(path, (str, Path)) else [Path(p) for p in path]
+    files, seen = [], set()
+    for p in paths:
+        found = [p] if p.is_file() else sorted(p.rglob("results.csv"))
+        if not found:
+            raise FileNotFoundError(f"no results.csv under {p}")
+        for f in found:  # a folder and a folder inside it: read each file once
+            if f.resolve() not in seen:
+                seen.add(f.resolve())
+                files.append(f)
     rows, first_file = [], {}
     for f in files:
         with open(f, newline="") as fh:
@@ -103,7 +110,7 @@ def load_results(path: str | Path) -> np.ndarray:
                 if key in first_file:
                     raise ValueError(
                         f"the evaluation {dict(zip(RUN_KEY + ('frame',), key, strict=True))} is in both "
-                        f"{first_file[key]} and {f}: keep one of the runs (move the other out of {path})"
+                        f"{first_file[key]} and {f}: keep one of the runs (move the other out of what is read)"
                     )
                 first_file[key] = f
     return np.array(rows, dtype=RESULT_DTYPE)
