@@ -218,6 +218,16 @@ def test_out_of_time_verdict_counts_the_checkpoint_save(monkeypatch):
     out, _ = run._end_chunk(every5, layout, None, {}, 4, 10, time.monotonic(), time.monotonic() + 60, {"n": 4},
                             last_save_s=0.2)
     assert not out and len(saves) == 3
+    # A process's first chunk under a deadline (no save timed yet) checkpoints whatever the period, to time it;
+    # later chunks only when due or out of time; without a deadline the period alone decides.
+    every10 = types.SimpleNamespace(checkpoint_every_chunks=10)
+    out, save_s = run._end_chunk(every10, layout, None, {}, 3, 10, time.monotonic(), time.monotonic() + 60, {"n": 5})
+    assert not out and save_s >= 0.2 and len(saves) == 4
+    out, _ = run._end_chunk(every10, layout, None, {}, 4, 10, time.monotonic(), time.monotonic() + 60, {"n": 6},
+                            last_save_s=save_s)
+    assert not out and len(saves) == 4
+    out, save_s = run._end_chunk(every10, layout, None, {}, 3, 10, time.monotonic(), None, {"n": 7})
+    assert not out and save_s == 0.0 and len(saves) == 4
 
 
 def test_progress_bar_shows_checkpoint_seconds_only_with_checkpoints():

@@ -220,16 +220,22 @@ def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int,
                deadline: float | None, progress: dict, last_save_s: float = 0.0) -> tuple[bool, float]:
     """After `done` of `total` chunks (or blocks): checkpoints when one is due, when the next chunk would
     miss `deadline` (so the stop that follows can resume there), and after the last chunk (so that the finished
-    run sent again restores and runs nothing, whatever the checkpoint period). Returns the out-of-time verdict
-    and the last checkpoint's seconds (pass it back next time).
+    run sent again restores and runs nothing, whatever the checkpoint period). Under a deadline, the process's
+    first chunk checkpoints too (`last_save_s` 0: none timed yet), so that the verdict knows what a save costs
+    before it must make one. Returns the out-of-time verdict and the last checkpoint's seconds (pass it back
+    next time).
 
     The verdict counts the next chunk's checkpoint too: 2026-12-20 (H200), a 40-learner run judged on the chunk
-    alone was killed by its backstop timeout (15 s later) in the middle of the save after it."""
+    alone was killed by its backstop timeout (15 s later) in the middle of the save after it. With the first save
+    timed, a long period is safe under a deadline: the GPU stages checkpoint only to stop and at the end, as a
+    save of one pixel seed's replay took ~5 s of a 33 s chunk (2026-12-24, H200) and runs/ dies with the machine."""
     chunk_s = time.monotonic() - chunk_started
-    due = bool(cfg.checkpoint_every_chunks) and (done % cfg.checkpoint_every_chunks == 0 or done == total)
+    period = cfg.checkpoint_every_chunks
+    untimed = deadline is not None and last_save_s == 0.0
+    due = bool(period) and (done % period == 0 or done == total or untimed)
     save_s = _timed_save(layout, ckpt_dir, ls, progress) if due else last_save_s
     out_of_time = done < total and _next_chunk_misses(deadline, chunk_s, save_s)
-    if out_of_time and not due and cfg.checkpoint_every_chunks:
+    if out_of_time and not due and period:
         save_s = _timed_save(layout, ckpt_dir, ls, progress)
     return out_of_time, save_s
 

@@ -110,8 +110,12 @@ flat_csvs() {  # run name: its CSVs and configs into $OUT, flat (nested folders 
 }
 finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py flags...: from scratch, 100k frames
   # (the flags name the seeds, tasks and replay; all learners vmapped). The run lives in runs/ (git-ignored, kept
-  # between calls while the machine stays warm) and checkpoints every chunk (10k frames), so a run cut by the
-  # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT.
+  # between calls while the machine stays warm) and checkpoints where it stops for the limit, so a run cut by the
+  # limit resumes when the same stage is sent again on the warm machine. Its CSVs are copied to $OUT. The period
+  # (10 chunks of 10k frames: the end) adds no other save than each call's first, which times a save for the stop
+  # verdict (urlb_jax/run.py _end_chunk): a save every chunk cost ~5 s of one pixel seed's 33 s chunk and ~8.5 s of
+  # a 3-seed batch's 90 s (2026-12-24, H200), and more saves would only shorten what a backstop kill loses (runs/
+  # is lost with the machine anyway). Until 2026-12-24 (sixty-seventh session) the period was 1.
   # --time-limit-s stops it between chunks, at a checkpoint, before the limit (rc=3: resumable); the timeout
   # stays as the backstop (2026-12-16, tenth session: SIGINT could not stop a 110 s chunk, rc=137, the
   # chunk in flight lost).
@@ -119,7 +123,7 @@ finetune_from_scratch() {  # name, domain, envs per seed, seconds, finetune.py f
   echo "=== $name (limit ${limit}s; resumes if runs/$name has a checkpoint)" | tee -a "$OUT/summary.txt"
   local t0=$SECONDS
   timeout --signal=INT --kill-after=10 "$limit" python scripts/finetune.py --domain "$domain" --method none \
-    --snapshot 0 --num-envs "$envs" --checkpoint-every-chunks 1 --time-limit-s $((limit - 15)) \
+    --snapshot 0 --num-envs "$envs" --checkpoint-every-chunks 10 --time-limit-s $((limit - 15)) \
     "$@" --out "runs/$name" 2>&1 | stdbuf -oL tr '\r' '\n' | tee "$OUT/$name.log" | grep -v "$TAIL_DROP" | tail -45
   echo "=== $name rc=${PIPESTATUS[0]} wall=$((SECONDS - t0))s" | tee -a "$OUT/summary.txt"
   cache_report "$name"
