@@ -305,8 +305,8 @@ def test_seed_groups_in_several_folders_make_one_cell(tmp_path, capsys):
     _write_run(tmp_path / "day3" / "seed_2_again", [cell + [2, 100_000, 50.0]])
     with pytest.raises(ValueError, match="'seed': 2.*is in both "):
         ev.load_results([tmp_path / "day1", tmp_path / "day3"])
+    (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="no results.csv under .*empty"):
-        (tmp_path / "empty").mkdir()
         ev.load_results([tmp_path / "day1", tmp_path / "empty"])
 
 
