@@ -64,6 +64,10 @@ def test_score_stage_names_become_valid_commands(tmp_path):
     assert (pix.obs_type, pix.tasks, pix.seed, pix.num_seeds) == ("pixels", ("stand",), 6, 5)
     pre = cfgs["runs/pre_walker_icm_1x5"]
     assert (pre.method, pre.seed, pre.num_seeds, pre.pretrain_frames) == ("icm", 1, 5, 500_000)
+    # From-scratch stages save only to stop, at the end and to time a save (a 100k-frame run is 10 chunks): a save
+    # a chunk cost 9-15% of a pixel chunk (2026-12-24); pre-training keeps a save a chunk.
+    assert {c.checkpoint_every_chunks for k, c in cfgs.items() if not k.startswith("runs/pre_")} == {10}
+    assert pre.checkpoint_every_chunks == 1
 
 
 def test_flag_halves_run_the_command_without_then_with_the_flags(tmp_path):
