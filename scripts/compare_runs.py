@@ -4,7 +4,8 @@
         --out docs/runs/compare_walker
 
 Each argument is LABEL=RESULTS_DIR (any folder holding results.csv files, or one CSV; the path is what
-follows the last "=", so a label may hold "="). Writes
+follows the last "=", so a label may hold "="); a label given twice reads its folders together, e.g. one
+config's seed groups run on different days. Writes
 `compare.md` (mean ± s.e. over seeds at every frame, one column per run; a run that has no eval at a frame
 shows "–") and `compare_<domain>.png` (one panel per task, one line per run). Only the from-scratch /
 method cells the runs share are compared: rows are (domain, task, method, pretrain_frames).
@@ -27,22 +28,23 @@ from urlb_jax import evaluate as ev  # noqa: E402
 ROW_KEY = ("domain", "task", "method", "pretrain_frames")
 
 
-def parse_runs(specs: list[str]) -> list[tuple[str, Path]]:
-    runs = []
+def parse_runs(specs: list[str]) -> list[tuple[str, list[Path]]]:
+    """[(label, its folders)] in the order the labels first appear; a label given twice gets both folders."""
+    runs: dict[str, list[Path]] = {}
     for spec in specs:
         label, sep, path = spec.rpartition("=")
         if not sep or not label or not path:
             raise SystemExit(f"expected LABEL=RESULTS_DIR, got {spec!r}")
-        runs.append((label, Path(path)))
-    return runs
+        runs.setdefault(label, []).append(Path(path))
+    return list(runs.items())
 
 
-def curves_by_label(runs: list[tuple[str, Path]]) -> dict[str, dict[tuple, dict[int, tuple]]]:
+def curves_by_label(runs: list[tuple[str, list[Path]]]) -> dict[str, dict[tuple, dict[int, tuple]]]:
     """label -> (domain, task, method, pretrain_frames) -> frame -> (mean, se, n)."""
     out = {}
-    for label, path in runs:
+    for label, paths in runs:
         table = {}
-        for r in ev.learning_curves(ev.load_results(path)):
+        for r in ev.learning_curves(ev.load_results(paths)):
             key = tuple(r[k].item() for k in ROW_KEY)
             table.setdefault(key, {})[int(r["frame"])] = (
                 float(r["mean"]),

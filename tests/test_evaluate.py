@@ -340,3 +340,10 @@ def test_compare_runs_table(tmp_path):
     assert (tmp_path / "out" / "compare_walker.png").stat().st_size > 0
     with pytest.raises(SystemExit, match="LABEL=RESULTS_DIR"):
         mod.parse_runs(["no-label"])
+    # A label given twice is one run read from both folders (seed groups of one config): seeds 1-2 and 3.
+    _write_run(tmp_path / "b3", [cell + [3, 0, 96.0]])
+    runs = [f"E=1={tmp_path / 'a'}", f"E=16={tmp_path / 'b'}", f"E=16={tmp_path / 'b3'}"]
+    lines = mod.main([*runs, "--out", str(tmp_path / "o2")]).read_text().splitlines()
+    assert lines[0] == "| domain | task | method | frame | E=1 | E=16 |"
+    # E=16: the mean of 100, 104 and 96, s.e. 4 / sqrt(3)
+    assert lines[2] == "| walker | stand | random_init | 0 | 15 ± 5 | 100 ± 2 |"
