@@ -227,8 +227,9 @@ def _end_chunk(cfg: PipelineConfig, layout, ckpt_dir, ls, done: int, total: int,
 
     The verdict counts the next chunk's checkpoint too: 2026-12-20 (H200), a 40-learner run judged on the chunk
     alone was killed by its backstop timeout (15 s later) in the middle of the save after it. With the first save
-    timed, a long period is safe under a deadline: the GPU stages checkpoint only to stop and at the end, as a
-    save of one pixel seed's replay took ~5 s of a 33 s chunk (2026-12-24, H200) and runs/ dies with the machine."""
+    timed, a long period is safe under a deadline: the GPU stages save only after each call's first chunk, to stop
+    and at the end, as a save of one pixel seed's replay took ~5 s of a 33 s chunk (2026-12-24, H200) and runs/
+    dies with the machine."""
     chunk_s = time.monotonic() - chunk_started
     period = cfg.checkpoint_every_chunks
     untimed = deadline is not None and last_save_s == 0.0
