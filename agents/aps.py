@@ -62,7 +62,7 @@ def solve_task(phi: Array, r: Array, reversed_lstsq: bool) -> Array:
     return l2_normalize(w)
 
 
-@register("aps")
+@register("aps", APSConfig)
 def make(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(APSConfig, hparams)

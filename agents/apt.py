@@ -78,7 +78,7 @@ class APTState(NamedTuple):
     rms: RMSState  # PBE's running mean of kNN distances (only moves when knn_rms)
 
 
-@register("apt")
+@register("apt", APTConfig)
 def make_apt(obs_dim: int, action_dim: int, **hparams) -> Method:
     cfg = make_config(APTConfig, hparams)
     net = APTICMNet(action_dim, cfg.hidden_dim, cfg.icm_rep_dim)
@@ -119,7 +119,7 @@ def make_apt(obs_dim: int, action_dim: int, **hparams) -> Method:
     return Method(name="apt", init=init, update=update, reward=reward, encoder_loss=encoder_loss)
 
 
-@register("apt_ind")
+@register("apt_ind", APTIndConfig)
 def make_apt_ind(obs_dim: int, action_dim: int, **hparams) -> Method:
     del obs_dim, action_dim
     cfg = make_config(APTIndConfig, hparams)

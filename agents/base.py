@@ -17,6 +17,7 @@ Skills: `sample_skill(key) -> [skill_dim]`; the pipeline draws one at each episo
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
@@ -80,14 +81,33 @@ class Method(NamedTuple):
 
 # name -> factory(obs_dim, action_dim, **hyperparameters) -> Method
 METHODS: dict[str, Callable[..., Method]] = {}
+# name -> the frozen config dataclass a `**hparams` factory builds with make_config (its fields are the
+# method's hyperparameters); factories with explicit keyword arguments need none
+METHOD_CONFIGS: dict[str, type] = {}
 
 
-def register(name: str):
+def register(name: str, config: type | None = None):
+    """`@register("icm", ICMConfig)`; a factory whose hyperparameters are its keyword arguments needs no config."""
     def deco(factory):
         METHODS[name] = factory
+        if config is not None:
+            METHOD_CONFIGS[name] = config
         return factory
 
     return deco
+
+
+def method_hparam_names(name: str) -> tuple[str, ...] | None:
+    """The hyperparameters a registered method accepts; None when its factory takes `**hparams` without a
+    registered config, so they cannot be known before it is called."""
+    import agents.methods  # noqa: F401  (fills METHODS)
+
+    if name in METHOD_CONFIGS:
+        return tuple(sorted(f.name for f in dataclasses.fields(METHOD_CONFIGS[name])))
+    params = list(inspect.signature(METHODS[name]).parameters.values())[2:]  # after obs_dim, action_dim
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return None
+    return tuple(sorted(p.name for p in params))
 
 
 def make_config(cls, hparams: dict):
@@ -105,6 +125,11 @@ def make_method(name: str, obs_dim: int, action_dim: int, **hparams) -> Method:
 
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; valid methods: {', '.join(sorted(METHODS))}")
+    valid = method_hparam_names(name)
+    unknown = [] if valid is None else sorted(set(hparams) - set(valid))
+    if unknown:
+        accepts = f"valid: {', '.join(valid)}" if valid else "it takes no hyperparameters"
+        raise ValueError(f"unknown hyperparameter(s) {unknown} for method {name!r}; {accepts}")
     return METHODS[name](obs_dim, action_dim, **hparams)
 
 

@@ -39,7 +39,7 @@ def one_hot_skill(key: PRNGKey, skill_dim: int) -> Array:
     return jax.nn.one_hot(jax.random.randint(key, (), 0, skill_dim), skill_dim, dtype=jnp.float32)
 
 
-@register("diayn")
+@register("diayn", DIAYNConfig)
 def make(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(DIAYNConfig, hparams)

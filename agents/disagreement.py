@@ -45,7 +45,7 @@ class ForwardModel(nn.Module):
         return dense(self.out_dim, torch_init=True, fan_in=fan_in)(x)
 
 
-@register("disagreement")
+@register("disagreement", DisagreementConfig)
 def make_disagreement(obs_dim: int, action_dim: int, **hparams) -> Method:
     cfg = make_config(DisagreementConfig, hparams)
     model = ForwardModel(

@@ -71,7 +71,7 @@ def adam_step(
     return AuxState(optax.apply_updates(state.params, updates), opt_state), loss
 
 
-@register("icm")
+@register("icm", ICMConfig)
 def make_icm(obs_dim: int, action_dim: int, **hparams) -> Method:
     cfg = make_config(ICMConfig, hparams)
     net = ICMNet(obs_dim, action_dim, cfg.hidden_dim, 2 if cfg.paper_architecture else 1)

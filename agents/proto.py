@@ -65,7 +65,7 @@ def sinkhorn_knopp(scores: Array, n_iters: int = 3) -> Array:
     return q.T
 
 
-@register("proto")
+@register("proto", ProtoConfig)
 def make(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(ProtoConfig, hparams)

@@ -53,7 +53,7 @@ def batch_normalize(x: Array, eps: float) -> Array:
     return (x - mean) / jnp.sqrt(var + eps)
 
 
-@register("rnd")
+@register("rnd", RNDConfig)
 def make_rnd(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(RNDConfig, hparams)

@@ -72,7 +72,7 @@ class SMMState(NamedTuple):
     eps_key: PRNGKey
 
 
-@register("smm")
+@register("smm", SMMConfig)
 def make(obs_dim: int, action_dim: int, **hparams) -> Method:
     del action_dim
     cfg = make_config(SMMConfig, hparams)

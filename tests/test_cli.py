@@ -78,3 +78,13 @@ def test_urlb_presets_are_the_paper_presets_at_one_env_per_seed(capsys):
         cli.parse("test", ["--preset", "urlbx"])
     assert "urlb-pixels" in capsys.readouterr().err
     assert "urlb-pixels" in _help(capsys)
+
+
+def test_smoke_pixels_preset_with_another_method_keeps_the_hparams_it_accepts():
+    # the preset's small nets are ICM's hidden_dim 32: from-scratch DDPG and ProtoRL take no hidden_dim
+    def hparams(*argv):
+        return dict(cli.parse("test", ["--preset", "smoke-pixels", *argv])[0].method_hparams)
+
+    assert hparams() == {"hidden_dim": 32} == hparams("--method", "rnd")
+    assert hparams("--method", "none") == {} == hparams("--method", "proto")
+    assert hparams("--method", "proto", "--hparam", "pred_dim=16") == {"pred_dim": 16}

@@ -272,3 +272,15 @@ def test_skills(name, dim, every, ft_every):
 def test_unknown_hparam(name):
     with pytest.raises(ValueError, match="valid"):
         make_method(name, D, A, not_a_param=1)
+
+
+def test_every_method_declares_its_hyperparameters():
+    # method_hparam_names is what lets `--preset smoke-pixels --method none` drop ICM's hidden_dim (urlb_jax.cli)
+    from agents.base import METHODS, method_hparam_names
+
+    for name in sorted(METHODS):
+        assert method_hparam_names(name) is not None, name
+    assert method_hparam_names("none") == ()
+    assert "hidden_dim" in method_hparam_names("icm") and "hidden_dim" not in method_hparam_names("proto")
+    with pytest.raises(ValueError, match="'none'; it takes no hyperparameters"):
+        make_method("none", D, A, hidden_dim=32)

@@ -29,6 +29,22 @@ def _parse_hparam(text: str):
         return k, v
 
 
+def _hparams_for_method(cfg: config_lib.PipelineConfig, default: config_lib.PipelineConfig):
+    """A preset's method_hparams are for its own method (smoke-pixels: ICM's hidden_dim 32); with another --method
+    and no --method-hparams, keep those the method accepts, so `--preset smoke-pixels --method none` runs."""
+    from agents.base import method_hparam_names
+
+    if cfg.method == default.method or cfg.method_hparams != default.method_hparams:
+        return cfg
+    try:
+        valid = method_hparam_names(cfg.method)
+    except KeyError:  # an unknown method is reported by make_method, with the valid names
+        return cfg
+    if valid is None:
+        return cfg
+    return dataclasses.replace(cfg, method_hparams=tuple(kv for kv in cfg.method_hparams if kv[0] in valid))
+
+
 def _tasks_for_domain(cfg: config_lib.PipelineConfig, default: config_lib.PipelineConfig):
     """The smoke presets fine-tune walker's `stand`; with another --domain and no --finetune-tasks, that becomes
     the domain's first task when the domain has no `stand` (jaco), so `--preset smoke --domain jaco` runs."""
@@ -73,7 +89,7 @@ def parse(description: str, argv=None, **preset_overrides) -> tuple[config_lib.P
     cfg = tyro.cli(config_lib.PipelineConfig, default=default, args=rest, description=description
                    + f"\n\nAlso: --preset {PRESET_CHOICES} (defaults), --out DIR, --hparam key=value, --import MODULE,"
                    " --no-progress, --time-limit-s SECONDS.")
-    cfg = _tasks_for_domain(cfg, default)
+    cfg = _hparams_for_method(_tasks_for_domain(cfg, default), default)
     if known.hparam:
         hp = dict(cfg.method_hparams)
         hp.update(_parse_hparam(h) for h in known.hparam)
