@@ -64,9 +64,7 @@ def test_smoke_pipeline_writes_snapshots_and_results(smoke):
     assert len(results) == len(frames) * cfg.num_seeds * len(cfg.tasks)
     assert all(np.isfinite(float(r["episode_reward"])) for r in results)
     assert {r["method"] for r in results} == {"icm"} and {r["pretrain_frames"] for r in results} == {"4000"}
-    # it learns: walker_stand's eval return after 2k frames of fine-tuning updates beats the start
-    ret = lambda f: np.mean([float(r["episode_reward"]) for r in results if int(r["frame"]) == f])  # noqa: E731
-    assert ret(4000) > ret(0)
+    # that it learns is tests/test_learning.py's check: 4k frames are too few for a return that rises on every CPU
     metrics = _read_csv(d / "pretrain_metrics.csv")
     assert len(metrics) == 2 * cfg.num_seeds
     # the second chunk trains: intrinsic reward and losses are logged and finite
