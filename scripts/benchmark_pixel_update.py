@@ -64,7 +64,9 @@ def build(pipe: Pipeline, steps: int):
         (agent, mstate, _), metrics = jax.lax.scan(step, (agent, mstate, buf), jax.random.split(key, steps))
         return agent, mstate, metrics
 
-    return jax.jit(jax.vmap(run))
+    # Donated like the pipeline's chunks (urlb_jax/run.py): without it the program holds the input and the output
+    # state at once, which for pixel ICM's 1.8 GiB per seed (params + Adam) ran out of memory at 10 seeds on an H100.
+    return jax.jit(jax.vmap(run), donate_argnums=(0, 1))
 
 
 def measure(method, seeds, conv_impl, conv_dtype, precision, batch, steps, repeats, episodes):
@@ -76,12 +78,12 @@ def measure(method, seeds, conv_impl, conv_dtype, precision, batch, steps, repea
     fn = build(pipe, steps)
     t = time.perf_counter()
     compiled = fn.lower(agent, mstate, buf, keys).compile()
-    jax.block_until_ready(compiled(agent, mstate, buf, keys))
+    agent, mstate, _ = jax.block_until_ready(compiled(agent, mstate, buf, keys))  # the inputs are donated
     compile_s = time.perf_counter() - t
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        jax.block_until_ready(compiled(agent, mstate, buf, keys))
+        agent, mstate, _ = jax.block_until_ready(compiled(agent, mstate, buf, keys))
         times.append(time.perf_counter() - t)
     ms = min(times) / steps * 1e3
     row = dict(method=method, seeds=seeds, conv=conv_impl, dtype=conv_dtype, precision=precision,
