@@ -59,9 +59,10 @@ class DDPGConfig:
     # H100/H200 "default" multiplies float32 in TF32), or "tf32-emulated": the actor's and critic's Linear layers
     # round their operands to TF32 on any backend (urlb_jax.networks.round_to_tf32), to check on CPU what TF32 does
     matmul_precision: str = "default"
-    # pixels: how the encoder's 3x3 convs run. "lax" (lax.conv, cuDNN on GPU), "patches" (patch extraction and
-    # one matmul; under a vmap over seeds a batched matmul instead of a grouped conv) or "auto" (patches on CPU,
-    # lax elsewhere; agents/encoder.py says why). Same parameters and outputs either way.
+    # pixels: how the encoder's 3x3 convs run. "lax" (lax.conv, cuDNN on GPU; under a vmap over seeds a grouped
+    # conv), "lax_map" (lax.conv, one ungrouped conv per vmapped seed), "patches" (patch extraction and one
+    # matmul; under a vmap over seeds a batched matmul) or "auto" (patches on CPU, lax elsewhere;
+    # agents/encoder.py says why). Same parameters and outputs either way.
     conv_impl: str = "auto"
     # pixels: the encoder convs' compute dtype, "float32" or "bfloat16" (inputs and kernel rounded to bfloat16,
     # float32 sums; an opt-in speed option, not URLB's).

@@ -9,6 +9,7 @@
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -17,10 +18,12 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jax.custom_batching import custom_vmap
+
 from urlb_jax.types import Array, Params, PRNGKey
 
 conv_init = nn.initializers.orthogonal(math.sqrt(2.0))  # utils.weight_init: gain('relu')
-CONV_IMPLS = ("auto", "lax", "patches")
+CONV_IMPLS = ("auto", "lax", "lax_map", "patches")
 CONV_DTYPES = ("float32", "bfloat16")
 
 
@@ -44,12 +47,52 @@ def _conv_patches(x: Array, kernel: Array, stride: int) -> Array:
                       preferred_element_type=jnp.float32)
 
 
+def _conv_lax(x: Array, kernel: Array, stride: int) -> Array:
+    """A VALID 3x3 conv by lax.conv (cuDNN on GPUs), NHWC / HWIO, float32 accumulation."""
+    return jax.lax.conv_general_dilated(x, kernel, (stride, stride), "VALID",
+                                        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+                                        preferred_element_type=jnp.float32)
+
+
+def _one_call_per_member(fn):
+    """`fn` with a vmap rule that runs it once per batch member (lax.map), unbatched args broadcast."""
+    f = custom_vmap(fn)
+
+    @f.def_vmap
+    def rule(axis_size, in_batched, *args):
+        args = [a if batched else jnp.broadcast_to(a, (axis_size, *a.shape)) for a, batched in zip(args, in_batched)]
+        out = jax.lax.map(lambda member_args: f(*member_args), tuple(args))
+        return out, jax.tree.map(lambda _: True, out)
+
+    return f
+
+
+@functools.cache
+def _conv_lax_map(stride: int):
+    """lax.conv whose vmap (over seeds, or seed x task) runs one ungrouped conv per member, forward and backward.
+
+    Why: vmapping lax.conv over its kernel makes XLA a grouped conv (feature_group_count = seeds). On an H100 a
+    DrQ-v2 gradient step vmapped over 10 seeds took 81.8 ms against 3.79 ms for one seed (2.2x more per seed;
+    docs/BENCHMARKS.md, seventy-fifth session), and a pixel update is mostly convs. Each member's conv here is the
+    one-seed program's conv, so values match it. Whether it is faster end to end is for the GPU to measure."""
+    forward = _one_call_per_member(lambda x, kernel: _conv_lax(x, kernel, stride))
+    backward = _one_call_per_member(
+        lambda x, kernel, g: jax.vjp(lambda x, kernel: _conv_lax(x, kernel, stride), x, kernel)[1](g))
+
+    @jax.custom_vjp
+    def conv(x, kernel):
+        return forward(x, kernel)
+
+    conv.defvjp(lambda x, kernel: (forward(x, kernel), (x, kernel)), lambda res, g: backward(*res, g))
+    return conv
+
+
 class Conv3x3(nn.Module):
     """nn.Conv(features, (3, 3), stride, VALID) with the same parameters (kernel [3, 3, C, O], bias [O])."""
 
     features: int
     stride: int
-    impl: str = "auto"  # "lax", "patches", or "auto": patches on CPU, lax elsewhere
+    impl: str = "auto"  # "lax", "lax_map" (lax, one conv per vmapped seed), "patches"; "auto": patches on CPU, else lax
     # "bfloat16": inputs and kernel rounded to bfloat16, products summed in float32 (an opt-in speed option;
     # URLB's torch convs run in float32, or TF32 on GPUs that have it). Parameters stay float32.
     dtype: str = "float32"
@@ -63,10 +106,10 @@ class Conv3x3(nn.Module):
         impl = self.impl if self.impl != "auto" else ("patches" if jax.default_backend() == "cpu" else "lax")
         if impl == "patches":
             y = _conv_patches(x, kernel, self.stride)
+        elif impl == "lax_map":
+            y = _conv_lax_map(self.stride)(x, kernel)
         else:
-            y = jax.lax.conv_general_dilated(x, kernel, (self.stride, self.stride), "VALID",
-                                             dimension_numbers=("NHWC", "HWIO", "NHWC"),
-                                             preferred_element_type=jnp.float32)
+            y = _conv_lax(x, kernel, self.stride)
         return y + bias
 
 

@@ -31,6 +31,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from agents.ddpg import DDPGConfig  # noqa: E402
+from agents.encoder import CONV_IMPLS  # noqa: E402
 from urlb_jax.config import PipelineConfig  # noqa: E402
 from urlb_jax.pipeline import Pipeline, seed_keys  # noqa: E402
 
@@ -114,7 +115,7 @@ def main():
                    help="pixels: action repeat 2; pass --batch-size 256 for the paper's pixel batch")
     p.add_argument("--replay-capacity", type=int, default=1_000_000,
                    help="transitions per seed (pixels: ~21 KB each, so lower it for many seeds)")
-    p.add_argument("--conv-impl", nargs="+", default=["auto"], choices=["auto", "lax", "patches"],
+    p.add_argument("--conv-impl", nargs="+", default=["auto"], choices=list(CONV_IMPLS),
                    help="pixels: the encoder convs' implementation(s) to time (DDPGConfig.conv_impl)")
     p.add_argument("--compile-workers", type=int, default=1,
                    help="compile this many configurations at once (threads; XLA compiles outside the GIL) "

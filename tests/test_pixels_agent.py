@@ -2,6 +2,7 @@
 (SPEC §4.2, §4.4, §4.6, §6.4). No MJX here: the gradient steps run on a synthetic uint8 replay."""
 
 import jax
+import jax.extend.core
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -41,6 +42,39 @@ def test_encoder_conv_implementations_agree():
     gb = jax.grad(lambda p: jnp.sum(patch_net.apply(p, obs) ** 2))(params)
     for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb)):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
+
+
+def _conv_group_counts(jaxpr) -> list[int]:
+    """feature_group_count of every conv in a jaxpr, sub-jaxprs (lax.map's scan, custom_vjp) included."""
+    counts = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "conv_general_dilated":
+            counts.append(eqn.params["feature_group_count"])
+        for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+            counts += _conv_group_counts(sub)
+    return counts
+
+
+def test_lax_map_convs_equal_lax_under_seed_vmaps_without_grouped_convs():
+    """conv_impl lax_map: under vmap over seeds (and seed x task) the same features and gradients as lax,
+    from one ungrouped conv per member where lax's vmap makes a grouped conv (feature_group_count = seeds)."""
+    obs = jax.random.randint(jax.random.PRNGKey(5), (2, 3, 2, *OBS_SHAPE), 0, 256).astype(jnp.uint8)
+    nets = {impl: encoder_lib.ConvEncoder(impl=impl) for impl in ("lax", "lax_map")}
+    params = jax.vmap(jax.vmap(lambda k: nets["lax"].init(k, obs[0, 0])))(
+        jax.random.split(jax.random.PRNGKey(6), 6).reshape(2, 3, -1))
+
+    def loss_and_grad(net):  # one member: its own params and obs batch [2, 9, 84, 84]
+        return jax.value_and_grad(lambda p, o: jnp.sum(jnp.tanh(net.apply(p, o))))
+
+    out = {impl: jax.jit(jax.vmap(jax.vmap(loss_and_grad(net))))(params, obs) for impl, net in nets.items()}
+    np.testing.assert_allclose(np.asarray(out["lax_map"][0]), np.asarray(out["lax"][0]), rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(out["lax_map"][1]), jax.tree.leaves(out["lax"][1])):
+        b = np.asarray(b)  # float32 sums in another order: compare at the leaf's scale
+        np.testing.assert_allclose(np.asarray(a), b, rtol=1e-3, atol=1e-5 * np.abs(b).max())
+    seed_vmap = {impl: jax.make_jaxpr(jax.vmap(loss_and_grad(net)))(
+        jax.tree.map(lambda x: x[:, 0], params), obs[:, 0]).jaxpr for impl, net in nets.items()}
+    assert set(_conv_group_counts(seed_vmap["lax"])) == {2}  # 2 seeds: XLA's grouped conv
+    assert set(_conv_group_counts(seed_vmap["lax_map"])) == {1}
 
 
 @pytest.mark.parametrize("impl", ["lax", "patches"])
@@ -308,7 +342,7 @@ def test_paper_pixels_preset_is_a_valid_config_for_every_domain(domain):
 
 
 def test_bad_conv_impl_or_precision_names_the_choices():
-    with pytest.raises(ValueError, match="'auto', 'lax', 'patches'"):
+    with pytest.raises(ValueError, match="'auto', 'lax', 'lax_map', 'patches'"):
         DDPGConfig(conv_impl="cudnn")
     with pytest.raises(ValueError, match="'float32', 'bfloat16'"):
         DDPGConfig(conv_dtype="float16")

@@ -242,6 +242,10 @@ run_one() {  # one stage by name
     pixel_update_groups) stage pixel_update_groups 150 python scripts/benchmark_pixel_update.py --methods none --seeds 3 5 --conv-impl lax --steps 20 --repeats 2 ;;
     # The pixel gradient step alone: do bfloat16 convs help the encoder? and ICM's cost beside DrQ-v2's.
     pixel_update) stage pixel_update 400 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax --conv-dtype float32 bfloat16 --steps 20 --repeats 2 ;;
+    # Seventy-fifth session: pixel_update gave 3.79 ms for one seed's step, 81.8 ms for 10 vmapped (lax: a grouped
+    # conv), bfloat16 no faster, and pixel ICM at 10 seeds out of memory (the benchmark did not yet donate). This
+    # times conv_impl lax_map (one ungrouped conv per seed) against lax, and ICM at 10 seeds with donation.
+    pixel_update_map) stage pixel_update_map 300 python scripts/benchmark_pixel_update.py --methods none icm --seeds 1 10 --conv-impl lax lax_map --steps 20 --repeats 2 ;;
     # scores_<domain> runs the 4 tasks at once (40 learners); scores_<domain>_<task> one task (10 learners).
     # Jaco's task names keep their underscores (stage_tasks): scores_jaco_reach_top_left. One jaco task, sized from
     # its parts (an estimate, MJX 4.1.0 step times, H100): 6,250 control steps at B = 160 (85-107 ms at B = 16-256)
