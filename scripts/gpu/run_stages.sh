@@ -286,6 +286,11 @@ run_one() {  # one stage by name
     # (tests/test_pipeline.py::test_seed_in_batch_equals_seed_alone), so run groups, e.g. pix_walker_stand_1x5 then
     # pix_walker_stand_6x5, each sent again on the warm machine until its summary shows rc=0; scripts/report.py
     # reads the groups' results.csv files together. Size a group from a measured step time (pixel_update_groups).
+    # pixmap_<domain>_<task>[_<seed>x<n>]: the same with --ddpg.conv-impl lax_map (one ungrouped conv per vmapped
+    # seed, agents/encoder.py), for seed groups once pixel_update_map shows it faster than lax at 10 seeds.
+    pixmap_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pixmap_}")"
+      finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
+        --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
     pix_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pix_}")"
       finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
         --seed "$seed" --num-seeds "$seeds" ;;
