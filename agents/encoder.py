@@ -17,7 +17,6 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
-
 from jax.custom_batching import custom_vmap
 
 from urlb_jax.types import Array, Params, PRNGKey
