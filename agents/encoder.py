@@ -59,7 +59,8 @@ def _one_call_per_member(fn):
 
     @f.def_vmap
     def rule(axis_size, in_batched, *args):
-        args = [a if batched else jnp.broadcast_to(a, (axis_size, *a.shape)) for a, batched in zip(args, in_batched)]
+        args = [a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
+                for a, batched in zip(args, in_batched)]
         out = jax.lax.map(lambda member_args: f(*member_args), tuple(args))
         return out, jax.tree.map(lambda _: True, out)
 
@@ -91,7 +92,8 @@ class Conv3x3(nn.Module):
 
     features: int
     stride: int
-    impl: str = "auto"  # "lax", "lax_map" (lax, one conv per vmapped seed), "patches"; "auto": patches on CPU, else lax
+    # "lax", "lax_map" (lax, one conv per vmapped seed), "patches"; "auto": patches on CPU, else lax
+    impl: str = "auto"
     # "bfloat16": inputs and kernel rounded to bfloat16, products summed in float32 (an opt-in speed option;
     # URLB's torch convs run in float32, or TF32 on GPUs that have it). Parameters stay float32.
     dtype: str = "float32"
