@@ -27,7 +27,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from agents.ddpg import DDPGConfig  # noqa: E402
-from agents.encoder import CONV_IMPLS  # noqa: E402
+from agents.encoder import CONV_DTYPES, CONV_IMPLS  # noqa: E402
 from urlb_jax import replay  # noqa: E402
 from urlb_jax.config import PipelineConfig  # noqa: E402
 from urlb_jax.pipeline import Pipeline  # noqa: E402
@@ -108,7 +108,7 @@ def main():
     p.add_argument("--methods", nargs="+", default=["none"])
     p.add_argument("--seeds", nargs="+", type=int, default=[1, 10])
     p.add_argument("--conv-impl", nargs="+", default=["lax", "patches"], choices=list(CONV_IMPLS))
-    p.add_argument("--conv-dtype", nargs="+", default=["float32"], choices=["float32", "bfloat16"])
+    p.add_argument("--conv-dtype", nargs="+", default=["float32"], choices=list(CONV_DTYPES))
     p.add_argument("--precision", nargs="+", default=["default"],
                    choices=["default", "bfloat16", "tensorfloat32", "float32"])
     p.add_argument("--batch-size", type=int, default=256)
