@@ -412,3 +412,22 @@ def test_entry_points_compile_to_one_module_whatever_was_traced_first():
     after_the_chunk = fns.evaluate.lower(state, keys).as_text()  # then its evaluation's, not cleared
     assert after_the_chunk != first, "jax no longer lowers by trace history: run.CompiledAlone can go"
     assert fns.evaluate.lower_alone(state, keys).as_text() == first
+
+
+def test_tasks_of_a_domain_share_one_compiled_program():
+    """The downstream task is data (the learner state's env.task_id), not part of the program: fine-tuning walker
+    walk lowers to the same modules as walker stand, so one persistent-cache entry (and one carried GPU cache tar,
+    docs/BENCHMARKS.md) serves every task of a domain at the same seed count."""
+    modules = []
+    for task in ("stand", "walk"):
+        cfg = config.smoke(method="none", finetune_tasks=(task,))
+        fns = run.compiled(cfg)
+        keys = seed_keys(cfg)
+        task_ids = jnp.full((cfg.num_seeds,), fns.pipe.task_ids[0], jnp.int32)
+        state = jax.eval_shape(fns.init_scratch, task_ids, keys)
+        modules.append((fns.pipe.task_ids, fns.finetune_train.lower_alone(state, jnp.int32(0)).as_text(),
+                        fns.evaluate.lower_alone(state, keys).as_text()))
+    (stand_ids, stand_train, stand_eval), (walk_ids, walk_train, walk_eval) = modules
+    assert stand_ids != walk_ids  # the configs do differ in their task
+    assert walk_train == stand_train
+    assert walk_eval == stand_eval
