@@ -74,7 +74,8 @@ def _conv_lax_map(stride: int):
     Why: vmapping lax.conv over its kernel makes XLA a grouped conv (feature_group_count = seeds). On an H100 a
     DrQ-v2 gradient step vmapped over 10 seeds took 81.8 ms against 3.79 ms for one seed (2.2x more per seed;
     docs/BENCHMARKS.md, seventy-fifth session), and a pixel update is mostly convs. Each member's conv here is the
-    one-seed program's conv, so values match it. Whether it is faster end to end is for the GPU to measure."""
+    one-seed program's conv, so values match it. On an H200 the 10-seed step took 41.98 ms against lax's 68.29
+    (level at one seed; seventy-eighth session); end to end it is not yet timed, so "auto" keeps lax."""
     forward = _one_call_per_member(lambda x, kernel: _conv_lax(x, kernel, stride))
     backward = _one_call_per_member(
         lambda x, kernel, g: jax.vjp(lambda x, kernel: _conv_lax(x, kernel, stride), x, kernel)[1](g))
