@@ -61,7 +61,7 @@ class DDPGConfig:
     matmul_precision: str = "default"
     # pixels: how the encoder's 3x3 convs run. "lax" (lax.conv, cuDNN on GPU; under a vmap over seeds a grouped
     # conv), "lax_map" (lax.conv, one ungrouped conv per vmapped seed), "patches" (patch extraction and one
-    # matmul; under a vmap over seeds a batched matmul) or "auto" (patches on CPU, lax elsewhere;
+    # matmul; under a vmap over seeds a batched matmul) or "auto" (patches on CPU, lax_map elsewhere;
     # agents/encoder.py says why). Same parameters and outputs either way.
     conv_impl: str = "auto"
     # pixels: the encoder convs' compute dtype, "float32" or "bfloat16" (inputs and kernel rounded to bfloat16,

@@ -34,6 +34,20 @@ def check_conv_options(impl: str, dtype: str) -> None:
         raise ValueError(f"conv_dtype {dtype!r}: choose one of {CONV_DTYPES}")
 
 
+def resolve_conv_impl(impl: str, backend: str) -> str:
+    """The conv form `impl` runs as on `backend` (jax.default_backend()): "auto" is "patches" on CPU, "lax_map"
+    elsewhere; the others are themselves.
+
+    Why: on XLA:CPU lax.conv's gradient inside a scan is ~25x slower than the patch form (`_conv_patches`). On an
+    H200 (docs/BENCHMARKS.md, seventy-eighth session) DrQ-v2's gradient step with lax_map took 3.41-3.43 ms at one
+    seed against lax's 3.39, and 13.03 / 21.46 / 41.98 ms at 3 / 5 / 10 vmapped seeds against lax's 22.74 / 35.30 /
+    68.29: level alone, 1.6-1.75x faster in a seed batch. The pixel scores in docs/RESULTS.md ran with lax (their
+    stages name it); either form gives the same values up to float rounding (tests/test_pixels_agent.py)."""
+    if impl != "auto":
+        return impl
+    return "patches" if backend == "cpu" else "lax_map"
+
+
 def _conv_patches(x: Array, kernel: Array, stride: int) -> Array:
     """A VALID 3x3 conv as patch extraction + one matmul (x [B, H, W, C], kernel [3, 3, C, O], NHWC).
 
@@ -75,7 +89,7 @@ def _conv_lax_map(stride: int):
     DrQ-v2 gradient step vmapped over 10 seeds took 81.8 ms against 3.79 ms for one seed (2.2x more per seed;
     docs/BENCHMARKS.md, seventy-fifth session), and a pixel update is mostly convs. Each member's conv here is the
     one-seed program's conv, so values match it. On an H200 the 10-seed step took 41.98 ms against lax's 68.29
-    (level at one seed; seventy-eighth session); end to end it is not yet timed, so "auto" keeps lax."""
+    (level at one seed; seventy-eighth session), so "auto" picks it off CPU (`resolve_conv_impl`)."""
     forward = _one_call_per_member(lambda x, kernel: _conv_lax(x, kernel, stride))
     backward = _one_call_per_member(
         lambda x, kernel, g: jax.vjp(lambda x, kernel: _conv_lax(x, kernel, stride), x, kernel)[1](g))
@@ -93,7 +107,7 @@ class Conv3x3(nn.Module):
 
     features: int
     stride: int
-    # "lax", "lax_map" (lax, one conv per vmapped seed), "patches"; "auto": patches on CPU, else lax
+    # "lax", "lax_map" (lax, one conv per vmapped seed), "patches"; "auto": patches on CPU, else lax_map
     impl: str = "auto"
     # "bfloat16": inputs and kernel rounded to bfloat16, products summed in float32 (an opt-in speed option;
     # URLB's torch convs run in float32, or TF32 on GPUs that have it). Parameters stay float32.
@@ -105,7 +119,7 @@ class Conv3x3(nn.Module):
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
         if self.dtype == "bfloat16":
             x, kernel = x.astype(jnp.bfloat16), kernel.astype(jnp.bfloat16)
-        impl = self.impl if self.impl != "auto" else ("patches" if jax.default_backend() == "cpu" else "lax")
+        impl = resolve_conv_impl(self.impl, jax.default_backend())
         if impl == "patches":
             y = _conv_patches(x, kernel, self.stride)
         elif impl == "lax_map":

@@ -62,7 +62,7 @@ def test_score_stage_names_become_valid_commands(tmp_path):
     assert len(cfgs["runs/urlb16_quadruped"].tasks) == 4
     pix = cfgs["runs/pix_walker_stand_6x5"]
     assert (pix.obs_type, pix.tasks, pix.seed, pix.num_seeds) == ("pixels", ("stand",), 6, 5)
-    assert pix.ddpg.conv_impl == "auto"
+    assert pix.ddpg.conv_impl == "lax"  # the conv of the pixel scores so far (auto is lax_map off CPU now)
     pixmap = cfgs["runs/pixmap_walker_walk_5x3"]
     assert (pixmap.obs_type, pixmap.tasks, pixmap.seed, pixmap.num_seeds) == ("pixels", ("walk",), 5, 3)
     assert pixmap.ddpg.conv_impl == "lax_map"

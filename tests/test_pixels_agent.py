@@ -55,6 +55,15 @@ def _conv_group_counts(jaxpr) -> list[int]:
     return counts
 
 
+def test_auto_conv_is_patches_on_cpu_and_lax_map_elsewhere():
+    """conv_impl "auto" resolves by backend (patch matmul on CPU, lax_map on accelerators); others pass through."""
+    assert encoder_lib.resolve_conv_impl("auto", "cpu") == "patches"
+    assert encoder_lib.resolve_conv_impl("auto", "gpu") == "lax_map"
+    assert encoder_lib.resolve_conv_impl("auto", "tpu") == "lax_map"
+    for impl in ("lax", "lax_map", "patches"):
+        assert encoder_lib.resolve_conv_impl(impl, "gpu") == impl == encoder_lib.resolve_conv_impl(impl, "cpu")
+
+
 def test_lax_map_convs_equal_lax_under_seed_vmaps_without_grouped_convs():
     """conv_impl lax_map: under vmap over seeds (and seed x task) the same features and gradients as lax,
     from one ungrouped conv per member where lax's vmap makes a grouped conv (feature_group_count = seeds)."""

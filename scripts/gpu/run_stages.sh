@@ -286,14 +286,16 @@ run_one() {  # one stage by name
     # (tests/test_pipeline.py::test_seed_in_batch_equals_seed_alone), so run groups, e.g. pix_walker_stand_1x5 then
     # pix_walker_stand_6x5, each sent again on the warm machine until its summary shows rc=0; scripts/report.py
     # reads the groups' results.csv files together. Size a group from a measured step time (pixel_update_groups).
+    # pix_ names --ddpg.conv-impl lax, the conv every pixel score up to the seventy-eighth session ran with (and the
+    # program its carried caches hold), now that "auto" means lax_map off CPU.
     # pixmap_<domain>_<task>[_<seed>x<n>]: the same with --ddpg.conv-impl lax_map (one ungrouped conv per vmapped
-    # seed, agents/encoder.py), for seed groups once pixel_update_map shows it faster than lax at 10 seeds.
+    # seed, agents/encoder.py): 1.6-1.75x lax's gradient step at 3-10 seeds, level at one (H200, seventy-eighth).
     pixmap_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pixmap_}")"
       finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
         --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
     pix_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pix_}")"
       finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
-        --seed "$seed" --num-seeds "$seeds" ;;
+        --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax ;;
     # pre_<domain>_<method>[_<seed>x<n>]: issue 4's 500k-frame scores for one method (10 seeds, or seeds
     # seed..seed+n-1); send it again (warm machine) until its summary shows rc=0. A 100k-frame chunk of 10 seeds is
     # ~220 s (estimate), so ~4 calls per method and domain: more than one session's 1,800 s of device time with the
