@@ -40,8 +40,9 @@ def resolve_conv_impl(impl: str, backend: str) -> str:
 
     Why: on XLA:CPU lax.conv's gradient inside a scan is ~25x slower than the patch form (`_conv_patches`). On an
     H200 (docs/BENCHMARKS.md, seventy-eighth session) DrQ-v2's gradient step with lax_map took 3.41-3.43 ms at one
-    seed against lax's 3.39, and 13.03 / 21.46 / 41.98 ms at 3 / 5 / 10 vmapped seeds against lax's 22.74 / 35.30 /
-    68.29: level alone, 1.6-1.75x faster in a seed batch. The pixel scores in docs/RESULTS.md ran with lax (their
+    seed against lax's 3.39, and 41.98 ms at 10 vmapped seeds against lax's 68.29 (the same call); at 3 / 5 seeds
+    13.03 / 21.46 ms, where lax took 22.74 / 35.30 on another H200 (fifty-eighth session): level alone, ~1.6x or more
+    faster in a seed batch. The pixel scores in docs/RESULTS.md ran with lax (their
     stages name it); either form gives the same values up to float rounding (tests/test_pixels_agent.py)."""
     if impl != "auto":
         return impl
