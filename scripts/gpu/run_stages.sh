@@ -289,7 +289,9 @@ run_one() {  # one stage by name
     # pix_ names --ddpg.conv-impl lax, the conv every pixel score up to the seventy-eighth session ran with (and the
     # program its carried caches hold), now that "auto" means lax_map off CPU.
     # pixmap_<domain>_<task>[_<seed>x<n>]: the same with --ddpg.conv-impl lax_map (one ungrouped conv per vmapped
-    # seed, agents/encoder.py): 1.63x lax's gradient step at 10 seeds, level at one (H200, seventy-eighth).
+    # seed, agents/encoder.py): 1.63x lax's gradient step at 10 seeds, level at one (H200, seventy-eighth). A 5-seed
+    # group's 10k-frame chunk took 96-104 s (~20 s a seed against 27-37 s alone): 100k frames in three calls, 1,644 s
+    # of device time with the start (pixmap_walker_run_1x5, H200, seventy-ninth session).
     pixmap_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pixmap_}")"
       finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
         --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
