@@ -291,7 +291,8 @@ run_one() {  # one stage by name
     # pixmap_<domain>_<task>[_<seed>x<n>]: the same with --ddpg.conv-impl lax_map (one ungrouped conv per vmapped
     # seed, agents/encoder.py): 1.63x lax's gradient step at 10 seeds, level at one (H200, seventy-eighth). A 5-seed
     # group's 10k-frame chunk took 96-104 s (~20 s a seed against 27-37 s alone): 100k frames in three calls, 1,644 s
-    # of device time with the start (pixmap_walker_run_1x5, H200, seventy-ninth session).
+    # of device time with the start (pixmap_walker_run_1x5, H200, seventy-ninth session); with its carried cache tar
+    # hitting, two calls and 1,062 s (pixmap_walker_run_6x5, H200, eightieth session).
     pixmap_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pixmap_}")"
       finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
         --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
