@@ -37,6 +37,14 @@ for f in "$CACHE_CARRY_DIR"/jax_cache*.tar "$CACHE_CARRY_DIR"/jax_cache*.tar.par
   carried_tar "$f" | tar -x -C "$JAX_COMPILATION_CACHE_DIR" && CARRIED+=("${names[@]}") \
     && echo "unpacked ${#names[@]} cache entries from $f"
 done
+# The card, its driver and the PJRT platform version, into the summary: a cache entry's key holds the device kind and
+# the platform version, so a carried tar that misses on a card of its own model can be told apart by these. (The
+# seventy-seventh session's 1-seed H100 tar missed on the eighty-second session's H100, cause not found.)
+if [ -z "${DRY_RUN:-}" ] && command -v nvidia-smi > /dev/null; then
+  card=$(nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | head -1)
+  pjrt=$(python3 -c 'import jax.extend as e; b = e.backend.get_backend(); print(b.platform, b.platform_version)' 2>&1)
+  echo "device: $card, ${pjrt##*$'\n'}" | tee -a "$OUT/summary.txt"
+fi
 was_carried() { local c; for c in "${CARRIED[@]}"; do [ "$c" == "$1" ] && return 0; done; return 1; }
 pack_cache() {  # the new entries of the compile cache into $OUT/jax_cache.tar (jax stores them compressed already,
   # so the tar is not): the largest first (the longest compiles, as a rule) while they fit PACK_CACHE_MAX_MIB
