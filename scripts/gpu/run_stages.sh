@@ -301,6 +301,15 @@ run_one() {  # one stage by name
     # group's 10k-frame chunk took 96-104 s (~20 s a seed against 27-37 s alone): 100k frames in three calls, 1,644 s
     # of device time with the start (pixmap_walker_run_1x5, H200, seventy-ninth session); with its carried cache tar
     # hitting, two calls and 1,062 s (pixmap_walker_run_6x5, H200, eightieth session).
+    # pixe<E>_<domain>_<task>[_<seed>x<n>]: pixmap_* at E envs per seed; pixe1_ is URLB's one env per seed (the replay
+    # then samples finished episodes only, as URLB's does). The check of the suspect for pixel walker flip's +2.1 s.e.
+    # over the paper (193 +- 47 against 81 +- 23 at E=8, eighty-fourth session): e.g. pixe1_walker_flip_1x5 beside
+    # the E=8 seeds of pixmap_walker_flip_2x5. Not yet run: its wall time is unmeasured, and at E=1 each 10k-frame
+    # chunk is 5,000 latency-bound vector steps (states at E=1: 157-159 s a chunk for 10 walker seeds, H100).
+    pixe[0-9]*_*) local envs=${s%%_*} rest seed seeds; envs=${envs#pixe}
+      read -r rest seed seeds <<< "$(seed_group "${s#pixe*_}")"
+      finetune_from_scratch "$s" "${rest%%_*}" "$envs" 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
+        --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
     pixmap_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pixmap_}")"
       finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
         --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
