@@ -45,7 +45,7 @@ def _pipeline_configs(stdout: str) -> dict:
 def test_score_stage_names_become_valid_commands(tmp_path):
     stages = ["scores_jaco_reach_top_left_reach_bottom_right", "scores_walker_walk_run", "e1_walker_flip",
               "e8_jaco_reach_top_left", "dmc16_walker_run", "f32_walker_run", "urlb16_quadruped",
-              "pix_walker_stand_6x5", "pixmap_walker_walk_5x3", "pre_walker_icm_1x5"]
+              "pix_walker_stand_6x5", "pixmap_walker_walk_5x3", "pixe1_walker_flip_1x5", "pre_walker_icm_1x5"]
     result = _dry_run(tmp_path, *stages)
     assert result.returncode == 0, result.stdout + result.stderr
     cfgs = _pipeline_configs(result.stdout)
@@ -66,6 +66,10 @@ def test_score_stage_names_become_valid_commands(tmp_path):
     pixmap = cfgs["runs/pixmap_walker_walk_5x3"]
     assert (pixmap.obs_type, pixmap.tasks, pixmap.seed, pixmap.num_seeds) == ("pixels", ("walk",), 5, 3)
     assert pixmap.ddpg.conv_impl == "lax_map"
+    pix_e1 = cfgs["runs/pixe1_walker_flip_1x5"]  # URLB's one env per seed, so the replay samples finished episodes
+    assert (pix_e1.obs_type, pix_e1.num_envs, pix_e1.tasks, pix_e1.seed, pix_e1.num_seeds) == \
+        ("pixels", 1, ("flip",), 1, 5)
+    assert pix_e1.ddpg.conv_impl == "lax_map" and not pix_e1.samples_running_episodes
     pre = cfgs["runs/pre_walker_icm_1x5"]
     assert (pre.method, pre.seed, pre.num_seeds, pre.pretrain_frames) == ("icm", 1, 5, 500_000)
     # From-scratch stages save only to stop, at the end and to time a save (a 100k-frame run is 10 chunks): a save
