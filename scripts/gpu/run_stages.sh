@@ -244,6 +244,9 @@ run_one() {  # one stage by name
     # The same configuration's first chunk alone (all seed frames, so no updates since the gate fix c1e6813), for a
     # call with ~200 s left: on the old gate it took as long as a steady chunk (83.7 s vs 80.1 s, 2026-12-19, H200).
     pipe_pixels10_first) stage pipe_pixels10_first 190 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 10 --num-envs 4 --batch-size 256 --replay-capacity 20000 --timed-chunks 0 --compile-workers 1 ;;
+    # URLB's one env per seed from pixels, 5 seeds (the pixe1_ stage's program, to size it): chunks of one 1,000-frame
+    # episode, the first 4 all seed frames, then 2 timed chunks of 250 updates per seed; for a call with ~200 s.
+    pipe_pixels5_e1) stage pipe_pixels5_e1 180 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 5 --num-envs 1 --batch-size 256 --replay-capacity 20000 --untimed-chunks 3 --timed-chunks 2 --conv-impl lax_map --compile-workers 1 ;;
     pipe_pixels) stage pipe_pixels 560 python scripts/benchmark_pipeline.py --domain walker --obs-type pixels --methods none --seeds 1 10 --num-envs 8 --batch-size 256 --replay-capacity 20000 --compile-workers 2 ;;
     # The DrQ-v2 step at 3 and 5 seeds (float32, the pipeline's default), to size pix_* seed groups: 25,000 updates
     # per seed in a 100k-frame run, so a group fits one session where 25,000 x its step time is well under ~1,500 s.
