@@ -166,6 +166,11 @@ seed_group() {  # stage name without its prefix -> "rest first_seed seeds"; a _<
   if [[ $1 =~ ^(.+)_([0-9]+)x([0-9]+)$ ]]; then echo "${BASH_REMATCH[1]} ${BASH_REMATCH[2]} ${BASH_REMATCH[3]}"
   else echo "$1 1 10"; fi
 }
+pixel_from_scratch() {  # stage name, envs per seed, conv impl, "<domain>_<task>[_<seed>x<n>]": DrQ-v2 from scratch
+  local name=$1 envs=$2 conv=$3 rest seed seeds; read -r rest seed seeds <<< "$(seed_group "$4")"
+  finetune_from_scratch "$name" "${rest%%_*}" "$envs" 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
+    --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl "$conv"
+}
 run_one() {  # one stage by name
   local s=$1
   case $s in
@@ -309,16 +314,9 @@ run_one() {  # one stage by name
     # over the paper (193 +- 47 against 81 +- 23 at E=8, eighty-fourth session): e.g. pixe1_walker_flip_1x5 beside
     # the E=8 seeds of pixmap_walker_flip_2x5. Not yet run: its wall time is unmeasured, and at E=1 each 10k-frame
     # chunk is 5,000 latency-bound vector steps (states at E=1: 157-159 s a chunk for 10 walker seeds, H100).
-    pixe[0-9]*_*) local envs=${s%%_*} rest seed seeds; envs=${envs#pixe}
-      read -r rest seed seeds <<< "$(seed_group "${s#pixe*_}")"
-      finetune_from_scratch "$s" "${rest%%_*}" "$envs" 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
-        --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
-    pixmap_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pixmap_}")"
-      finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
-        --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax_map ;;
-    pix_*) local rest seed seeds; read -r rest seed seeds <<< "$(seed_group "${s#pix_}")"
-      finetune_from_scratch "$s" "${rest%%_*}" 8 570 --preset paper-pixels --finetune-tasks "${rest#*_}" \
-        --seed "$seed" --num-seeds "$seeds" --ddpg.conv-impl lax ;;
+    pixe[0-9]*_*) local envs=${s%%_*}; pixel_from_scratch "$s" "${envs#pixe}" lax_map "${s#*_}" ;;
+    pixmap_*) pixel_from_scratch "$s" 8 lax_map "${s#pixmap_}" ;;
+    pix_*) pixel_from_scratch "$s" 8 lax "${s#pix_}" ;;
     # pre_<domain>_<method>[_<seed>x<n>]: issue 4's 500k-frame scores for one method (10 seeds, or seeds
     # seed..seed+n-1); send it again (warm machine) until its summary shows rc=0. A 100k-frame chunk of 10 seeds is
     # ~220 s (estimate), so ~4 calls per method and domain: more than one session's 1,800 s of device time with the
